@@ -1,0 +1,81 @@
+"""Every default of an attempt, in one place, so a summary can write out exactly what was run.
+
+The success rule (DESIGN.md section 3) lives in ScoringConfig; how the arm moves and grips in
+ExecutionConfig; what is built in SceneConfig.  All are frozen dataclasses: an attempt is a pure function of
+(config, policy, seed, index), and a config that cannot change under it keeps that promise.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+
+@dataclass(frozen=True)
+class ScoringConfig:
+    """What counts as a successful grasp and how the other outcomes are told apart."""
+
+    lift_height_m: float = 0.10  # the target's centre of mass must rise this much above its rest height
+    hold_s: float = 2.0  # ... and stay there this long with both jaws touching it
+    lifted_min_m: float = 0.02  # rising at least this much counts as "was lifted" (slipped vs missed)
+    push_limit_m: float = 0.03  # the target moved more than this before the jaws closed: a collision
+    table_force_limit_n: float = 5.0  # robot-table contact force above this before closing: a collision
+
+
+@dataclass(frozen=True)
+class ExecutionConfig:
+    """How a GraspPose is executed: waypoints, speeds and the gripper."""
+
+    grip_force_n: float = 40.0  # the jaw servo's force limit: the squeeze on a stalled object
+    approach_height_m: float = 0.10  # the pre-grasp waypoint sits this far above the grasp
+    grasp_depth_m: float = 0.02  # the TCP goes this far below the top surface seen under the grasp
+    fingertip_clearance_m: float = 0.024  # lowest TCP height above the table (fingertips 20 mm below)
+    lift_m: float = 0.15  # how far the TCP rises after closing (more than lift_height_m)
+    opening_margin_m: float = 0.01  # jaws open this much wider than the predicted opening
+    min_opening_m: float = 0.01
+    max_opening_m: float = 0.085
+    joint_speed_rad_s: float = 1.2  # peak joint speed of the interpolated moves
+    min_move_s: float = 0.6
+    descend_s: float = 0.8
+    lift_s: float = 1.0
+    settle_s: float = 0.2  # after each move, the servos settle before the next phase
+    close_max_s: float = 1.2  # the jaws close until they stall, for at most this long
+    stall_speed_m_s: float = 0.002  # jaw speed below which the jaws count as stalled
+    ik_position_tol_m: float = 0.002
+    ik_rotation_tol_rad: float = 0.02
+    ik_max_iters: int = 200
+    descend_waypoints: int = 5  # Cartesian waypoints along the descent and the lift, so both stay straight
+    control_period_steps: int = 5  # actuator targets are updated every 5 physics steps (100 Hz at 2 ms)
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    """What is built: robot, object set, camera and the settle time of the objects."""
+
+    robot: str = "ec66"
+    objects: str = "primitives"
+    layout: str = "single"
+    camera: str = "femto_w"
+    light: str = "normal"
+    settle_s: float = 0.5  # objects fall the last millimetres and come to rest before the capture
+
+
+@dataclass(frozen=True)
+class AttemptConfig:
+    """Everything one attempt needs besides the policy, the seed and the index."""
+
+    scene: SceneConfig = field(default_factory=SceneConfig)
+    execution: ExecutionConfig = field(default_factory=ExecutionConfig)
+    scoring: ScoringConfig = field(default_factory=ScoringConfig)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> AttemptConfig:
+        return cls(
+            scene=SceneConfig(**data.get("scene", {})),
+            execution=ExecutionConfig(**data.get("execution", {})),
+            scoring=ScoringConfig(**data.get("scoring", {})),
+        )

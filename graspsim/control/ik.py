@@ -1,0 +1,119 @@
+"""Inverse kinematics with mink on a robot-only model (no table, no objects: IK needs neither).
+
+solve() iterates mink's differential IK: a FrameTask on the TCP site, a PostureTask that keeps the arm near
+its home pose (elbow up, wrist sane), and a ConfigurationLimit with a margin (mink#109: limits act on the
+step, so a margin keeps the result off the hard stops).  A second pass without the posture task removes the
+small bias the posture cost leaves in the frame error.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mink
+import numpy as np
+
+from graspsim.config import ExecutionConfig
+from graspsim.robots import RobotSpec
+from graspsim.scene.tabletop import build_robot_only_mjcf, compile_mjcf
+
+_DT = 0.02  # mink's integration step; with gain 1 each step removes most of the linearised error
+_SOLVER = "daqp"
+_LIMIT_MARGIN_RAD = 0.05
+
+
+@dataclass(frozen=True)
+class IKResult:
+    qpos: np.ndarray  # arm joint angles
+    position_error_m: float
+    rotation_error_rad: float
+    iterations: int
+    converged: bool
+
+
+def top_down_rotation(yaw: float) -> np.ndarray:
+    """TCP orientation for a vertical grasp: approach (z) straight down, jaws closing along (cos, sin, 0)."""
+    x = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+    z = np.array([0.0, 0.0, -1.0])
+    y = np.cross(z, x)
+    return np.column_stack([x, y, z])
+
+
+class IKSolver:
+    def __init__(self, robot: RobotSpec, config: ExecutionConfig) -> None:
+        self.robot = robot
+        self.config = config
+        self.model = compile_mjcf(build_robot_only_mjcf(robot, config.grip_force_n))
+        joint_ids = [self.model.joint(n).id for n in robot.joint_names()]
+        self._qadr = np.array([self.model.jnt_qposadr[j] for j in joint_ids])
+        self._limited = self.model.jnt_limited[joint_ids].astype(bool)
+        self._range = self.model.jnt_range[joint_ids]
+        self.configuration = mink.Configuration(self.model)
+        self.frame_task = mink.FrameTask(robot.tcp_site, "site", position_cost=1.0, orientation_cost=1.0)
+        self.posture_task = mink.PostureTask(self.model, cost=1e-2)
+        home = np.zeros(self.model.nq)
+        home[self._qadr] = robot.home_qpos
+        self.posture_task.set_target(home)
+        self.limits = [mink.ConfigurationLimit(self.model, min_distance_from_limits=_LIMIT_MARGIN_RAD)]
+
+    def tcp_pose(self, arm_qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Forward kinematics: TCP position and rotation matrix for the given arm joints."""
+        q = np.zeros(self.model.nq)
+        q[self._qadr] = arm_qpos
+        self.configuration.update(q)
+        T = self.configuration.get_transform_frame_to_world(self.robot.tcp_site, "site")
+        return T.translation(), T.rotation().as_matrix()
+
+    def solve_robust(self, position: np.ndarray, rotation: np.ndarray, seed_qpos: np.ndarray) -> IKResult:
+        """solve(), and when it fails from the seed, continuation: first reach the position with the jaws
+        along world x, then turn to the wanted yaw from there (large wrist turns are where IK wanders)."""
+        result = self.solve(position, rotation, seed_qpos)
+        if result.converged:
+            return result
+        stepping_stone = self.solve(position, top_down_rotation(0.0), seed_qpos)
+        if not stepping_stone.converged:
+            return result
+        retry = self.solve(position, rotation, stepping_stone.qpos)
+        return retry if retry.converged else result
+
+    def solve(self, position: np.ndarray, rotation: np.ndarray, seed_qpos: np.ndarray) -> IKResult:
+        cfg = self.config
+        q = np.zeros(self.model.nq)
+        q[self._qadr] = seed_qpos
+        self.configuration.update(q)
+        target = mink.SE3.from_rotation_and_translation(mink.SO3.from_matrix(rotation), np.asarray(position))
+        self.frame_task.set_target(target)
+        pos_err = rot_err = np.inf
+        iterations = 0
+        for stage_tasks, budget in (
+            ([self.frame_task, self.posture_task], cfg.ik_max_iters // 2),
+            ([self.frame_task], cfg.ik_max_iters - cfg.ik_max_iters // 2),
+        ):
+            for _ in range(budget):
+                err = self.frame_task.compute_error(self.configuration)
+                pos_err, rot_err = float(np.linalg.norm(err[:3])), float(np.linalg.norm(err[3:]))
+                if (
+                    len(stage_tasks) == 1
+                    and pos_err < cfg.ik_position_tol_m * 0.25
+                    and rot_err < cfg.ik_rotation_tol_rad * 0.25
+                ):
+                    break
+                if len(stage_tasks) == 2 and pos_err < 1e-3 and rot_err < 1e-2:
+                    break
+                try:
+                    vel = mink.solve_ik(
+                        self.configuration, stage_tasks, _DT, _SOLVER, damping=1e-3, limits=self.limits
+                    )
+                except mink.NoSolutionFound:
+                    break
+                self.configuration.integrate_inplace(vel, _DT)
+                iterations += 1
+        err = self.frame_task.compute_error(self.configuration)
+        pos_err, rot_err = float(np.linalg.norm(err[:3])), float(np.linalg.norm(err[3:]))
+        qpos = self.configuration.q[self._qadr].copy()
+        limited = self._limited
+        lo, hi = self._range[:, 0], self._range[:, 1]
+        in_limits = bool(np.all(~limited | ((qpos >= lo - 1e-6) & (qpos <= hi + 1e-6))))
+        converged = pos_err <= cfg.ik_position_tol_m and rot_err <= cfg.ik_rotation_tol_rad and in_limits
+        return IKResult(qpos, pos_err, rot_err, iterations, converged)
+

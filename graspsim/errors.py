@@ -1,0 +1,23 @@
+"""graspsim's own exceptions: each names what was wrong, where, and with which value."""
+
+from __future__ import annotations
+
+
+class GraspsimError(Exception):
+    """Base of every error graspsim raises on purpose."""
+
+
+class SpecError(GraspsimError, ValueError):
+    """A spec (command-line value, TOML file, config field) is invalid: names the source, field and value."""
+
+    def __init__(self, source: str, field: str, value: object, reason: str) -> None:
+        self.source, self.field, self.value, self.reason = source, field, value, reason
+        super().__init__(f"{source}: field '{field}' = {value!r}: {reason}")
+
+
+class PolicyError(GraspsimError):
+    """A policy could not be loaded or constructed (raised before any attempt runs)."""
+
+
+class InvalidPrediction(GraspsimError):
+    """A policy returned a grasp that cannot be executed (NaN, outside the image, no depth, bad width)."""

@@ -1,0 +1,124 @@
+"""Planar grasps: the image-space prediction a policy returns, and its world-space pose.
+
+A GraspPrediction is a Cornell-style rectangle centre (u, v) with the closing direction `angle` and the
+jaw opening `width` in pixels.  to_world() turns it into a GraspPose by back-projecting the centre through K
+and T_world_cam at a robust depth, and the width and angle at that depth.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from graspsim.config import ExecutionConfig
+from graspsim.errors import InvalidPrediction
+from graspsim.sensors.observation import Observation
+
+MAX_WIDTH_PX = 1000.0  # a width beyond this is absurd for any image graspsim renders
+_DEPTH_WINDOW_PX = 3  # half size of the window whose median depth is taken under the centre
+
+
+@dataclass(frozen=True)
+class GraspPrediction:
+    """A planar grasp in image space.
+
+    u, v: grasp centre in pixels; angle: radians in (-pi/2, pi/2], the direction the jaws close along,
+    from the image x axis towards image y; width: jaw opening in pixels; quality: the policy's score;
+    height: optional jaw size in pixels.
+    """
+
+    u: float
+    v: float
+    angle: float
+    width: float
+    quality: float = 1.0
+    height: float | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class GraspPose:
+    """A vertical grasp in the world: TCP position at the grasp, jaw direction yaw, opening."""
+
+    position: tuple[float, float, float]
+    yaw: float
+    opening_m: float
+    approach_height_m: float
+    surface_z: float  # height of the surface seen under the grasp centre
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "position": [round(float(p), 6) for p in self.position],
+            "yaw": round(float(self.yaw), 6),
+            "opening_m": round(float(self.opening_m), 6),
+            "approach_height_m": self.approach_height_m,
+            "surface_z": round(float(self.surface_z), 6),
+        }
+
+
+def wrap_angle(angle: float) -> float:
+    """Map an angle to (-pi/2, pi/2]: a parallel grasp is the same grasp turned by pi."""
+    wrapped = 0.5 * math.atan2(math.sin(2.0 * angle), math.cos(2.0 * angle))
+    return math.pi / 2 if math.isclose(wrapped, -math.pi / 2) else wrapped
+
+
+def coerce_prediction(raw: object) -> GraspPrediction:
+    """The policy's return value, best first, as one GraspPrediction; anything else is invalid."""
+    if isinstance(raw, (list, tuple)):
+        if not raw:
+            raise InvalidPrediction("the policy returned no prediction")
+        raw = raw[0]
+    if not isinstance(raw, GraspPrediction):
+        raise InvalidPrediction(f"expected a GraspPrediction, got {type(raw).__name__}")
+    return raw
+
+
+def validate_prediction(pred: GraspPrediction, obs: Observation) -> None:
+    values = {"u": pred.u, "v": pred.v, "angle": pred.angle, "width": pred.width, "quality": pred.quality}
+    for name, value in values.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+            raise InvalidPrediction(f"{name} is {type(value).__name__}, not a number")
+        if not math.isfinite(float(value)):
+            raise InvalidPrediction(f"{name} is {value}")
+    if not (0 <= pred.u <= obs.width - 1 and 0 <= pred.v <= obs.height - 1):
+        raise InvalidPrediction(f"centre ({pred.u:.1f}, {pred.v:.1f}) is outside the {obs.width}x{obs.height} image")
+    if not (0 < pred.width <= MAX_WIDTH_PX):
+        raise InvalidPrediction(f"width {pred.width} px is out of range (0, {MAX_WIDTH_PX:.0f}]")
+
+
+def robust_depth(depth: np.ndarray, u: float, v: float, half: int = _DEPTH_WINDOW_PX) -> float:
+    """Median of the valid readings in a small window under (u, v); NaN when there are none."""
+    ui, vi = int(round(u)), int(round(v))
+    window = depth[max(vi - half, 0) : vi + half + 1, max(ui - half, 0) : ui + half + 1]
+    valid = window[window > 0]
+    return float(np.median(valid)) if valid.size else float("nan")
+
+
+def to_world(pred: GraspPrediction, obs: Observation, config: ExecutionConfig, table_z: float) -> GraspPose:
+    """Back-project a prediction into a vertical grasp pose (raises InvalidPrediction)."""
+    validate_prediction(pred, obs)
+    d = robust_depth(obs.depth, pred.u, pred.v)
+    if not math.isfinite(d):
+        raise InvalidPrediction(f"no depth reading under ({pred.u:.1f}, {pred.v:.1f})")
+    centre = obs.back_project(pred.u, pred.v, d)
+    half = 0.5 * pred.width
+    du, dv = half * math.cos(pred.angle), half * math.sin(pred.angle)
+    end_a = obs.back_project(pred.u + du, pred.v + dv, d)
+    end_b = obs.back_project(pred.u - du, pred.v - dv, d)
+    axis = end_a - end_b
+    opening = float(np.linalg.norm(axis))
+    yaw = wrap_angle(math.atan2(axis[1], axis[0]))
+    surface_z = float(centre[2])
+    tcp_z = max(surface_z - config.grasp_depth_m, table_z + config.fingertip_clearance_m)
+    return GraspPose(
+        position=(float(centre[0]), float(centre[1]), tcp_z),
+        yaw=yaw,
+        opening_m=opening,
+        approach_height_m=config.approach_height_m,
+        surface_z=surface_z,
+    )

@@ -1,0 +1,294 @@
+"""Running attempts: one attempt is a pure function of (config, policy, seed, index).
+
+Each worker process builds its scene, camera, IK and policy once and then runs attempts by index; the
+parent appends each finished record to attempts.jsonl (flushed) as it arrives, so a killed run resumes from
+the journal and loses nothing.  Attempt i of seed s draws all randomness from SeedSequence([s, i]), so
+outcomes do not depend on the number of workers or their order.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+import time
+import traceback
+from collections.abc import Callable, Iterable
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from graspsim.config import AttemptConfig
+from graspsim.control.execute import Executor, PhaseHook, PhaseTimer
+from graspsim.control.ik import IKSolver
+from graspsim.errors import InvalidPrediction, SpecError
+from graspsim.grasp import coerce_prediction, to_world
+from graspsim.policy import PolicyRef, load_policy, policy_name, policy_needs
+from graspsim.scene.scene import TABLE_Z, Scene
+from graspsim.scene.tabletop import TABLE_HALF_XY
+from graspsim.scoring import Outcome, judge
+from graspsim.sensors.camera import RGBDCamera
+from graspsim.sensors.observation import Light, Observation
+
+ATTEMPTS_FILE = "attempts.jsonl"
+SUMMARY_FILE = "summary.json"
+RUN_FILE = "run.json"
+
+
+def attempt_rng(seed: int, index: int) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence([seed, index]))
+
+
+def _policy_seed(rng: np.random.Generator) -> int:
+    return int(rng.integers(0, 2**63 - 1))
+
+
+class AttemptRunner:
+    """Everything one worker needs, built once: scene, camera, IK, executor, policy."""
+
+    def __init__(self, config: AttemptConfig, policy_ref: PolicyRef) -> None:
+        self.config = config
+        self.scene = Scene(config)
+        self.camera = RGBDCamera(self.scene.model, "overhead", self.scene.camera_spec)
+        self.ik = IKSolver(self.scene.robot, config.execution)
+        self.executor = Executor(self.scene, self.ik, config)
+        self.policy_ref = policy_ref
+        self.policy = load_policy(policy_ref)
+        self.needs = policy_needs(self.policy)
+        self.light = Light(config.scene.light, 1.0)
+        self._workspace_px: list[float] | None = None
+
+    def workspace_px(self, obs: Observation) -> list[float]:
+        """The table top's bounding box in the image (fixed camera: computed once)."""
+        if self._workspace_px is None:
+            hx, hy = TABLE_HALF_XY
+            corners = np.array([[sx * hx, sy * hy, TABLE_Z] for sx in (-1, 1) for sy in (-1, 1)])
+            uv = obs.project(corners)[:, :2]
+            lo = np.clip(uv.min(axis=0), 0, [obs.width - 1, obs.height - 1])
+            hi = np.clip(uv.max(axis=0), 0, [obs.width - 1, obs.height - 1])
+            self._workspace_px = [float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])]
+        return self._workspace_px
+
+    def observe(self, rng: np.random.Generator) -> Observation:
+        scene = self.scene
+        obs = self.camera.capture(scene.data, self.light, {"rng_seed": _policy_seed(rng)})
+        obs.meta["workspace_px"] = self.workspace_px(obs)
+        if "ground_truth" in self.needs:
+            obs.meta["ground_truth"] = {
+                "object_id": scene.target.id,
+                "com": scene.target_com().tolist(),
+                "footprint_world": scene.target_footprint_world().tolist(),
+                "top_z": scene.target_top_z(),
+            }
+        return obs
+
+    def run(self, seed: int, index: int, hook: PhaseHook | None = None) -> dict[str, Any]:
+        """One attempt, always returning a record: failures of any kind become its outcome category."""
+        timer = PhaseTimer()
+        record: dict[str, Any] = {"index": index, "seed": seed, "prediction": None, "pose": None, "error": None}
+        rng = attempt_rng(seed, index)
+        try:
+            timer.start("reset")
+            placed = self.scene.reset(rng, index)
+            record["scenario"] = {
+                "robot": self.config.scene.robot,
+                "camera": self.config.scene.camera,
+                "light": self.light.level,
+                "layout": self.config.scene.layout,
+                "objects": [placed.object_id],
+                "target": placed.object_id,
+                "placement": {"x": round(placed.x, 5), "y": round(placed.y, 5), "yaw": round(placed.yaw, 5)},
+            }
+            if hook:
+                hook("before")
+            timer.start("render")
+            obs = self.observe(rng)
+            timer.start("policy")
+            try:
+                raw = self.policy.predict(obs)
+            except Exception as exc:  # the policy's own failure is this attempt's outcome
+                record["error"] = f"{type(exc).__name__}: {exc}"
+                return self._finish(record, Outcome(False, "policy_error"), timer)
+            try:
+                prediction = coerce_prediction(raw)
+                record["prediction"] = _jsonable(prediction.to_dict())
+                pose = to_world(prediction, obs, self.config.execution, TABLE_Z)
+            except InvalidPrediction as exc:
+                record["error"] = str(exc)
+                return self._finish(record, Outcome(False, "invalid_prediction"), timer)
+            record["pose"] = pose.to_dict()
+            trace = self.executor.execute(pose, timer, hook)
+            return self._finish(record, judge(trace, self.config.scoring), timer)
+        except Exception:
+            record["error"] = traceback.format_exc()
+            record.setdefault("scenario", None)
+            return self._finish(record, Outcome(False, "error"), timer)
+
+    @staticmethod
+    def _finish(record: dict[str, Any], outcome: Outcome, timer: PhaseTimer) -> dict[str, Any]:
+        record["outcome"] = outcome.to_dict()
+        timings = timer.stop()
+        timings["total"] = round(sum(timings.values()), 5)
+        record["timings"] = timings
+        return record
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {k: _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, (np.floating, float)):
+        return float(obj) if np.isfinite(obj) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    return obj
+
+
+# ---- worker processes ---------------------------------------------------------------------------------
+
+_WORKER: AttemptRunner | None = None
+
+
+def _init_worker(config: AttemptConfig, policy_ref: PolicyRef, threads: int) -> None:
+    global _WORKER
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    try:
+        import torch
+
+        torch.set_num_threads(threads)
+    except ImportError:
+        pass
+    _WORKER = AttemptRunner(config, policy_ref)
+
+
+def _run_in_worker(seed: int, index: int) -> dict[str, Any]:
+    assert _WORKER is not None, "worker not initialised"
+    return _WORKER.run(seed, index)
+
+
+# ---- the journal --------------------------------------------------------------------------------------
+
+
+def read_journal(path: Path) -> dict[int, dict[str, Any]]:
+    """Finished attempts by index; a torn last line (a run killed mid-write) is dropped and redone."""
+    done: dict[int, dict[str, Any]] = {}
+    if not path.exists():
+        return done
+    with path.open() as fh:
+        for line in fh:
+            line = line.strip()
+            if not line:
+                continue
+            try:
+                rec = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            done[int(rec["index"])] = rec
+    return done
+
+
+def _rewrite_journal(path: Path, records: Iterable[dict[str, Any]]) -> None:
+    tmp = path.with_suffix(".tmp")
+    with tmp.open("w") as fh:
+        for rec in records:
+            fh.write(json.dumps(rec) + "\n")
+    tmp.replace(path)
+
+
+@dataclass(frozen=True)
+class RunRequest:
+    config: AttemptConfig
+    policy: PolicyRef
+    attempts: int
+    seed: int
+    protocol: str = "adhoc"
+
+    def identity(self) -> dict[str, Any]:
+        """What must match for a run directory to be resumed."""
+        return {
+            "protocol": self.protocol,
+            "policy": {"spec": self.policy.spec, "args": dict(self.policy.args)},
+            "seed": self.seed,
+            "attempts": self.attempts,
+            "config": self.config.to_dict(),
+        }
+
+
+ProgressFn = Callable[[dict[str, Any]], None]
+
+
+def run_protocol(
+    request: RunRequest,
+    out_dir: str | Path,
+    workers: int = 1,
+    on_record: ProgressFn | None = None,
+) -> dict[str, Any]:
+    """Run (or resume) the attempts of a request into out_dir; returns the summary (also written)."""
+    from graspsim.report.summary import summarise
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    run_file = out / RUN_FILE
+    identity = request.identity()
+    if run_file.exists():
+        previous = json.loads(run_file.read_text())
+        if previous != identity:
+            changed = sorted(k for k in identity if previous.get(k) != identity[k])
+            raise SpecError(str(run_file), changed[0] if changed else "?", identity.get(changed[0]) if changed else None,
+                            f"{out} holds a different run; use a new --out to start another")
+    else:
+        run_file.write_text(json.dumps(identity, indent=2))
+    journal = out / ATTEMPTS_FILE
+    done = {i: r for i, r in read_journal(journal).items() if i < request.attempts}
+    _rewrite_journal(journal, (done[i] for i in sorted(done)))  # drops a torn tail before appending
+    pending = [i for i in range(request.attempts) if i not in done]
+    for rec in done.values():
+        if on_record:
+            on_record(rec)
+    started = time.perf_counter()
+    with journal.open("a") as fh:
+
+        def keep(rec: dict[str, Any]) -> None:
+            fh.write(json.dumps(rec) + "\n")
+            fh.flush()
+            done[int(rec["index"])] = rec
+            if on_record:
+                on_record(rec)
+
+        if pending and workers <= 1:
+            runner = AttemptRunner(request.config, request.policy)
+            for i in pending:
+                keep(runner.run(request.seed, i))
+        elif pending:
+            threads = max(1, (os.cpu_count() or 1) // workers)
+            ctx = multiprocessing.get_context("spawn")
+            with ProcessPoolExecutor(
+                max_workers=workers, mp_context=ctx, initializer=_init_worker,
+                initargs=(request.config, request.policy, threads),
+            ) as pool:
+                # a bounded window of submissions, so an interrupted run has little in flight
+                queue = iter(pending)
+                running = set()
+                for i in queue:
+                    running.add(pool.submit(_run_in_worker, request.seed, i))
+                    if len(running) >= 2 * workers:
+                        break
+                while running:
+                    finished, running = wait(running, return_when=FIRST_COMPLETED)
+                    for fut in finished:
+                        keep(fut.result())
+                        nxt = next(queue, None)
+                        if nxt is not None:
+                            running.add(pool.submit(_run_in_worker, request.seed, nxt))
+    records = [done[i] for i in sorted(done)]
+    policy_label = request.policy.spec
+    summary = summarise(records, request, policy_label, wall_s=time.perf_counter() - started)
+    (out / SUMMARY_FILE).write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+__all__ = ["AttemptRunner", "RunRequest", "attempt_rng", "policy_name", "read_journal", "run_protocol"]

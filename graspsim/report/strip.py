@@ -1,0 +1,70 @@
+"""A strip of side-camera frames through one attempt, with the outcome written on it (`graspsim show`)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import cv2
+import mujoco
+import numpy as np
+
+from graspsim.protocol.runner import AttemptRunner
+
+FRAME_W, FRAME_H = 400, 300
+
+
+def _label(img: np.ndarray, text: str, y: int, scale: float = 0.55, color: tuple[int, int, int] = (255, 255, 255)) -> None:
+    cv2.putText(img, text, (8, y), cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), 3, cv2.LINE_AA)
+    cv2.putText(img, text, (8, y), cv2.FONT_HERSHEY_SIMPLEX, scale, color, 1, cv2.LINE_AA)
+
+
+def _overhead_panel(obs_rgb: np.ndarray, record: dict[str, Any]) -> np.ndarray:
+    """The policy's view with its predicted rectangle drawn on it."""
+    img = obs_rgb.copy()
+    pred = record.get("prediction")
+    if pred:
+        u, v, a, w = pred["u"], pred["v"], pred["angle"], pred["width"]
+        h = pred.get("height") or max(8.0, 0.4 * w)
+        box = cv2.boxPoints(((u, v), (w, h), float(np.degrees(a))))
+        cv2.polylines(img, [box.astype(np.int32)], True, (255, 40, 40), 2, cv2.LINE_AA)
+        cv2.circle(img, (int(round(u)), int(round(v))), 3, (255, 40, 40), -1)
+    scale = FRAME_H / img.shape[0]
+    return cv2.resize(img, (int(img.shape[1] * scale), FRAME_H), interpolation=cv2.INTER_AREA)
+
+
+def render_strip(runner: AttemptRunner, seed: int, index: int, out: str | Path) -> dict[str, Any]:
+    """Run attempt (seed, index) capturing the side camera at each phase; write the strip as PNG."""
+    scene = runner.scene
+    renderer = mujoco.Renderer(scene.model, height=FRAME_H, width=FRAME_W)
+    side = scene.model.camera("side").id
+    frames: list[tuple[str, np.ndarray]] = []
+
+    def hook(phase: str) -> None:
+        renderer.update_scene(scene.data, camera=side)
+        frames.append((phase, renderer.render().copy()))
+
+    record = runner.run(seed, index, hook=hook)
+    renderer.close()
+    outcome = record["outcome"]
+    panels = []
+    for phase, img in frames:
+        img = np.ascontiguousarray(img)
+        _label(img, phase, 22)
+        panels.append(img)
+    # what the policy saw, re-rendered at the attempt's start is not possible after the fact: use the journal
+    strip = np.concatenate(panels, axis=1) if panels else np.zeros((FRAME_H, FRAME_W, 3), np.uint8)
+    banner = np.full((44, strip.shape[1], 3), 30, np.uint8)
+    ok = outcome["success"]
+    meas = outcome["measurements"]
+    target = (record.get("scenario") or {}).get("target", "?")
+    text = (
+        f"seed {seed} index {index}  {target}  ->  {outcome['category'].upper()}"
+        f"   lift {meas.get('lift_height_m')} m  grip {meas.get('grip_width_m')} m  hold {meas.get('hold_s')} s"
+    )
+    _label(banner, text, 29, 0.6, (120, 255, 120) if ok else (255, 120, 120))
+    sheet = np.concatenate([banner, strip], axis=0)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(out), cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR))
+    return record

@@ -1,0 +1,70 @@
+"""Robot registry: each entry builds an arm with the parallel gripper attached, as an MJCF model.
+
+A robot is kept apart from the scene (scene/tabletop.py places it on its pedestal) and from IK
+(control/ik.py compiles it alone), so both use one builder and one set of names.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from dm_control import mjcf
+
+from graspsim.robots import gripper
+from graspsim.robots.ec66 import JOINTS as EC66_JOINTS
+from graspsim.robots.ec66 import build_ec66
+from graspsim.robots.kinova import JOINTS as KINOVA_JOINTS
+from graspsim.robots.kinova import build_kinova
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """How to build a robot and where it rests.
+
+    `home_qpos` is the pose the arm waits in while the overhead camera captures: folded back towards its
+    pedestal, elbow up, gripper pointing down and out of the camera's view.
+    """
+
+    name: str
+    description: str
+    build: Callable[[float], mjcf.RootElement]
+    joints: tuple[str, ...]
+    home_qpos: tuple[float, ...]
+
+    def joint_names(self) -> tuple[str, ...]:
+        """Arm joint names in the compiled model (dm_control prefixes them with the model name)."""
+        return tuple(f"{self.name}/{j}" for j in self.joints)
+
+    @property
+    def gripper_prefix(self) -> str:
+        return f"{self.name}/parallel_gripper/"
+
+    @property
+    def tcp_site(self) -> str:
+        return self.gripper_prefix + gripper.TCP_SITE
+
+
+ROBOTS: dict[str, RobotSpec] = {
+    "ec66": RobotSpec(
+        name="ec66",
+        description="Elite EC66-like 6-DoF arm (authored MJCF) + parallel gripper",
+        build=build_ec66,
+        joints=EC66_JOINTS,
+        home_qpos=(-0.6556, -0.7126, 1.7076, 0.5758, -1.5708, -0.6556),
+    ),
+    "kinova": RobotSpec(
+        name="kinova",
+        description="Kinova Jaco 6-DoF arm (dm_control's model) + parallel gripper",
+        build=build_kinova,
+        joints=KINOVA_JOINTS,
+        home_qpos=(2.8593, 2.926, 1.152, -0.4898, 1.635, 2.3695),
+    ),
+}
+
+
+def get_robot(name: str) -> RobotSpec:
+    try:
+        return ROBOTS[name]
+    except KeyError:
+        raise KeyError(f"unknown robot {name!r}; known: {', '.join(sorted(ROBOTS))}") from None

@@ -1,0 +1,58 @@
+"""The Observation a policy sees (DESIGN.md section 3): images, intrinsics, camera pose, light."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, NamedTuple
+
+import numpy as np
+
+
+class Light(NamedTuple):
+    """The light level an observation was captured under: a name and its brightness scale."""
+
+    level: str
+    scale: float
+
+
+@dataclass(frozen=True)
+class Observation:
+    """One RGB-D capture.
+
+    rgb: uint8 (H, W, 3).  depth: float32 (H, W) metres along the optical axis, 0 where there is no reading.
+    K: 3x3 intrinsics for both images (depth is aligned to colour).  T_world_cam: 4x4 pose of the camera in
+    the world, OpenCV axes (x right, y down, z forward).  mask: int32 (H, W) instance ids, only for
+    policies that declare they need it.  meta: per-attempt extras, such as `rng_seed` (an integer a
+    stochastic policy seeds itself from, so attempts stay reproducible) and `workspace_px` (the table's
+    bounding box in the image, [u_min, v_min, u_max, v_max]).
+    """
+
+    rgb: np.ndarray
+    depth: np.ndarray
+    K: np.ndarray
+    T_world_cam: np.ndarray
+    light: Light = Light("normal", 1.0)
+    mask: np.ndarray | None = None
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def height(self) -> int:
+        return int(self.depth.shape[0])
+
+    @property
+    def width(self) -> int:
+        return int(self.depth.shape[1])
+
+    def project(self, points_world: np.ndarray) -> np.ndarray:
+        """World points (N, 3) to pixel coordinates (N, 2) and depth (N,): columns u, v, z."""
+        pts = np.atleast_2d(np.asarray(points_world, dtype=float))
+        T_cam_world = np.linalg.inv(self.T_world_cam)
+        cam = pts @ T_cam_world[:3, :3].T + T_cam_world[:3, 3]
+        uv = cam @ self.K.T
+        return np.column_stack([uv[:, 0] / uv[:, 2], uv[:, 1] / uv[:, 2], cam[:, 2]])
+
+    def back_project(self, u: float, v: float, depth: float) -> np.ndarray:
+        """A pixel and its depth (metres) to a world point."""
+        fx, fy, cx, cy = self.K[0, 0], self.K[1, 1], self.K[0, 2], self.K[1, 2]
+        cam = np.array([(u - cx) / fx * depth, (v - cy) / fy * depth, depth])
+        return self.T_world_cam[:3, :3] @ cam + self.T_world_cam[:3, 3]

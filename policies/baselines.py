@@ -1,0 +1,65 @@
+"""Baseline policies: the oracle (an upper bound from ground truth) and random (a floor)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from graspsim import GraspPrediction, Observation
+
+
+def _image_grasp(obs: Observation, centre: np.ndarray, direction: np.ndarray, opening_m: float, z: float,
+                 quality: float = 1.0) -> GraspPrediction:
+    """A world grasp (centre xy, closing direction, opening, surface height) as an image rectangle."""
+    c = np.array([centre[0], centre[1], z])
+    half = 0.5 * opening_m * np.array([direction[0], direction[1], 0.0])
+    pts = obs.project(np.stack([c, c + half, c - half]))
+    du, dv = pts[1, 0] - pts[2, 0], pts[1, 1] - pts[2, 1]
+    angle = 0.5 * math.atan2(math.sin(2 * math.atan2(dv, du)), math.cos(2 * math.atan2(dv, du)))
+    return GraspPrediction(float(pts[0, 0]), float(pts[0, 1]), angle, float(math.hypot(du, dv)), quality)
+
+
+class OraclePolicy:
+    """Through the centre of mass, across the narrowest horizontal extent, opening = extent + margin.
+
+    Reads the target's true footprint from obs.meta["ground_truth"], which the runner provides only to
+    policies that declare needs = {"ground_truth"}.
+    """
+
+    name = "oracle"
+    needs = frozenset({"ground_truth"})
+
+    def __init__(self, margin_m: float = 0.02, angle_steps: int = 180) -> None:
+        self.margin_m = margin_m
+        self.angle_steps = angle_steps
+
+    def predict(self, obs: Observation) -> GraspPrediction:
+        gt = obs.meta["ground_truth"]
+        footprint = np.asarray(gt["footprint_world"], dtype=float)
+        angles = np.linspace(0.0, np.pi, self.angle_steps, endpoint=False)
+        dirs = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+        extents = np.ptp(footprint @ dirs.T, axis=0)
+        best = int(np.argmin(extents))
+        com = np.asarray(gt["com"], dtype=float)
+        return _image_grasp(obs, com[:2], dirs[best], float(extents[best]) + self.margin_m, float(gt["top_z"]))
+
+
+class RandomPolicy:
+    """Uniform centre over the table area in the image, uniform angle, uniform opening up to the maximum."""
+
+    name = "random"
+
+    def __init__(self, max_opening_m: float = 0.085) -> None:
+        self.max_opening_m = max_opening_m
+
+    def predict(self, obs: Observation) -> GraspPrediction:
+        rng = np.random.default_rng(obs.meta.get("rng_seed", 0))
+        u0, v0, u1, v1 = obs.meta.get("workspace_px", (0, 0, obs.width - 1, obs.height - 1))
+        u, v = rng.uniform(u0, u1), rng.uniform(v0, v1)
+        angle = rng.uniform(-math.pi / 2, math.pi / 2)
+        valid = obs.depth[obs.depth > 0]
+        table_depth = float(np.median(valid)) if valid.size else 0.7
+        max_width_px = self.max_opening_m * obs.K[0, 0] / table_depth
+        width = rng.uniform(0.05, 1.0) * max_width_px
+        return GraspPrediction(float(u), float(v), float(angle), float(width), 0.0)
