@@ -19,5 +19,5 @@ class PolicyError(GraspsimError):
     """A policy could not be loaded or constructed (raised before any attempt runs)."""
 
 
-class InvalidPrediction(GraspsimError):
+class InvalidPredictionError(GraspsimError):
     """A policy returned a grasp that cannot be executed (NaN, outside the image, no depth, bad width)."""

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from graspsim.config import ExecutionConfig
-from graspsim.errors import InvalidPrediction
+from graspsim.errors import InvalidPredictionError
 from graspsim.sensors.observation import Observation
 
 MAX_WIDTH_PX = 1000.0  # a width beyond this is absurd for any image graspsim renders
@@ -71,10 +71,10 @@ def coerce_prediction(raw: object) -> GraspPrediction:
     """The policy's return value, best first, as one GraspPrediction; anything else is invalid."""
     if isinstance(raw, (list, tuple)):
         if not raw:
-            raise InvalidPrediction("the policy returned no prediction")
+            raise InvalidPredictionError("the policy returned no prediction")
         raw = raw[0]
     if not isinstance(raw, GraspPrediction):
-        raise InvalidPrediction(f"expected a GraspPrediction, got {type(raw).__name__}")
+        raise InvalidPredictionError(f"expected a GraspPrediction, got {type(raw).__name__}")
     return raw
 
 
@@ -82,13 +82,14 @@ def validate_prediction(pred: GraspPrediction, obs: Observation) -> None:
     values = {"u": pred.u, "v": pred.v, "angle": pred.angle, "width": pred.width, "quality": pred.quality}
     for name, value in values.items():
         if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-            raise InvalidPrediction(f"{name} is {type(value).__name__}, not a number")
+            raise InvalidPredictionError(f"{name} is {type(value).__name__}, not a number")
         if not math.isfinite(float(value)):
-            raise InvalidPrediction(f"{name} is {value}")
+            raise InvalidPredictionError(f"{name} is {value}")
     if not (0 <= pred.u <= obs.width - 1 and 0 <= pred.v <= obs.height - 1):
-        raise InvalidPrediction(f"centre ({pred.u:.1f}, {pred.v:.1f}) is outside the {obs.width}x{obs.height} image")
+        where = f"({pred.u:.1f}, {pred.v:.1f})"
+        raise InvalidPredictionError(f"centre {where} is outside the {obs.width}x{obs.height} image")
     if not (0 < pred.width <= MAX_WIDTH_PX):
-        raise InvalidPrediction(f"width {pred.width} px is out of range (0, {MAX_WIDTH_PX:.0f}]")
+        raise InvalidPredictionError(f"width {pred.width} px is out of range (0, {MAX_WIDTH_PX:.0f}]")
 
 
 def robust_depth(depth: np.ndarray, u: float, v: float, half: int = _DEPTH_WINDOW_PX) -> float:
@@ -100,11 +101,11 @@ def robust_depth(depth: np.ndarray, u: float, v: float, half: int = _DEPTH_WINDO
 
 
 def to_world(pred: GraspPrediction, obs: Observation, config: ExecutionConfig, table_z: float) -> GraspPose:
-    """Back-project a prediction into a vertical grasp pose (raises InvalidPrediction)."""
+    """Back-project a prediction into a vertical grasp pose (raises InvalidPredictionError)."""
     validate_prediction(pred, obs)
     d = robust_depth(obs.depth, pred.u, pred.v)
     if not math.isfinite(d):
-        raise InvalidPrediction(f"no depth reading under ({pred.u:.1f}, {pred.v:.1f})")
+        raise InvalidPredictionError(f"no depth reading under ({pred.u:.1f}, {pred.v:.1f})")
     centre = obs.back_project(pred.u, pred.v, d)
     half = 0.5 * pred.width
     du, dv = half * math.cos(pred.angle), half * math.sin(pred.angle)

@@ -38,13 +38,19 @@ class BuiltinPolicy:
 
 BUILTIN_POLICIES: dict[str, BuiltinPolicy] = {
     "oracle": BuiltinPolicy(
-        "oracle", "policies.baselines:OraclePolicy", "ground_truth",
-        "through the object's centroid, across its narrowest horizontal extent", "",
+        "oracle",
+        "policies.baselines:OraclePolicy",
+        "ground_truth",
+        "through the object's centroid, across its narrowest horizontal extent",
+        "",
         {"margin_m": 0.02},
     ),
     "random": BuiltinPolicy(
-        "random", "policies.baselines:RandomPolicy", "none",
-        "uniform centre over the table in the image, uniform angle and width", "",
+        "random",
+        "policies.baselines:RandomPolicy",
+        "none",
+        "uniform centre over the table in the image, uniform angle and width",
+        "",
         {"max_opening_m": 0.085},
     ),
 }
@@ -87,7 +93,8 @@ def _resolve_factory(spec: str) -> Any:
         spec = BUILTIN_POLICIES[spec].target
     if ":" not in spec:
         raise PolicyError(
-            f"--policy {spec!r}: not a built-in ({', '.join(BUILTIN_POLICIES)}) and not module:factory or file.py:factory"
+            f"--policy {spec!r}: not a built-in ({', '.join(BUILTIN_POLICIES)}),"
+            " nor module:factory, nor file.py:factory"
         )
     where, attr = spec.rsplit(":", 1)
     if where.endswith(".py"):
@@ -123,7 +130,9 @@ def load_policy(ref: PolicyRef) -> Policy:
     except Exception as exc:
         raise PolicyError(f"--policy {ref.spec!r}: the factory raised {exc!r}") from exc
     if not callable(getattr(policy, "predict", None)):
-        raise PolicyError(f"--policy {ref.spec!r}: the factory returned {type(policy).__name__}, which has no predict()")
+        raise PolicyError(
+            f"--policy {ref.spec!r}: the factory returned {type(policy).__name__}, which has no predict()"
+        )
     return policy
 
 

@@ -9,8 +9,9 @@ import numpy as np
 from graspsim import GraspPrediction, Observation
 
 
-def _image_grasp(obs: Observation, centre: np.ndarray, direction: np.ndarray, opening_m: float, z: float,
-                 quality: float = 1.0) -> GraspPrediction:
+def _image_grasp(
+    obs: Observation, centre: np.ndarray, direction: np.ndarray, opening_m: float, z: float, quality: float = 1.0
+) -> GraspPrediction:
     """A world grasp (centre xy, closing direction, opening, surface height) as an image rectangle."""
     c = np.array([centre[0], centre[1], z])
     half = 0.5 * opening_m * np.array([direction[0], direction[1], 0.0])

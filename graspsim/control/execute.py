@@ -90,7 +90,9 @@ class Executor:
         for yaw in (pose.yaw, pose.yaw + np.pi):
             res = self.ik.solve_robust(pre, top_down_rotation(yaw), start_q)
             if not res.converged:
-                failure = f"pre-grasp: position error {res.position_error_m:.4f} m, rotation {res.rotation_error_rad:.3f}"
+                failure = (
+                    f"pre-grasp: position error {res.position_error_m:.4f} m, rotation {res.rotation_error_rad:.3f}"
+                )
                 continue
             cost = float(np.max(np.abs(res.qpos - start_q)))
             if best is None or cost < best[0]:
@@ -122,7 +124,7 @@ class Executor:
 
     def execute(self, pose: GraspPose, timer: PhaseTimer, hook: PhaseHook | None = None) -> Trace:
         scene, cfg = self.scene, self.cfg
-        m, d, h = scene.model, scene.data, scene.handles
+        d, h = scene.data, scene.handles
         trace = Trace()
         rest = scene.target_com()
         trace.rest_z = float(rest[2])
@@ -240,8 +242,5 @@ class Executor:
         return True
 
     def _hold(self, duration: float, trace: Trace, monitor: Callable[[], None] | None) -> bool:
-        for _ in range(max(1, int(np.ceil(duration / self.dt_ctrl)))):
-            if not self._step(trace, monitor):
-                return False
-        return True
-
+        ticks = max(1, int(np.ceil(duration / self.dt_ctrl)))
+        return all(self._step(trace, monitor) for _ in range(ticks))

@@ -101,9 +101,7 @@ class IKSolver:
                 if len(stage_tasks) == 2 and pos_err < 1e-3 and rot_err < 1e-2:
                     break
                 try:
-                    vel = mink.solve_ik(
-                        self.configuration, stage_tasks, _DT, _SOLVER, damping=1e-3, limits=self.limits
-                    )
+                    vel = mink.solve_ik(self.configuration, stage_tasks, _DT, _SOLVER, damping=1e-3, limits=self.limits)
                 except mink.NoSolutionFound:
                     break
                 self.configuration.integrate_inplace(vel, _DT)
@@ -116,4 +114,3 @@ class IKSolver:
         in_limits = bool(np.all(~limited | ((qpos >= lo - 1e-6) & (qpos <= hi + 1e-6))))
         converged = pos_err <= cfg.ik_position_tol_m and rot_err <= cfg.ik_rotation_tol_rad and in_limits
         return IKResult(qpos, pos_err, rot_err, iterations, converged)
-

@@ -24,7 +24,7 @@ import numpy as np
 from graspsim.config import AttemptConfig
 from graspsim.control.execute import Executor, PhaseHook, PhaseTimer
 from graspsim.control.ik import IKSolver
-from graspsim.errors import InvalidPrediction, SpecError
+from graspsim.errors import InvalidPredictionError, SpecError
 from graspsim.grasp import coerce_prediction, to_world
 from graspsim.policy import PolicyRef, load_policy, policy_name, policy_needs
 from graspsim.scene.scene import TABLE_Z, Scene
@@ -116,7 +116,7 @@ class AttemptRunner:
                 prediction = coerce_prediction(raw)
                 record["prediction"] = _jsonable(prediction.to_dict())
                 pose = to_world(prediction, obs, self.config.execution, TABLE_Z)
-            except InvalidPrediction as exc:
+            except InvalidPredictionError as exc:
                 record["error"] = str(exc)
                 return self._finish(record, Outcome(False, "invalid_prediction"), timer)
             record["pose"] = pose.to_dict()
@@ -238,8 +238,12 @@ def run_protocol(
         previous = json.loads(run_file.read_text())
         if previous != identity:
             changed = sorted(k for k in identity if previous.get(k) != identity[k])
-            raise SpecError(str(run_file), changed[0] if changed else "?", identity.get(changed[0]) if changed else None,
-                            f"{out} holds a different run; use a new --out to start another")
+            raise SpecError(
+                str(run_file),
+                changed[0] if changed else "?",
+                identity.get(changed[0]) if changed else None,
+                f"{out} holds a different run; use a new --out to start another",
+            )
     else:
         run_file.write_text(json.dumps(identity, indent=2))
     journal = out / ATTEMPTS_FILE
@@ -267,7 +271,9 @@ def run_protocol(
             threads = max(1, (os.cpu_count() or 1) // workers)
             ctx = multiprocessing.get_context("spawn")
             with ProcessPoolExecutor(
-                max_workers=workers, mp_context=ctx, initializer=_init_worker,
+                max_workers=workers,
+                mp_context=ctx,
+                initializer=_init_worker,
                 initargs=(request.config, request.policy, threads),
             ) as pool:
                 # a bounded window of submissions, so an interrupted run has little in flight

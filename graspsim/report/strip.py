@@ -14,7 +14,9 @@ from graspsim.protocol.runner import AttemptRunner
 FRAME_W, FRAME_H = 400, 300
 
 
-def _label(img: np.ndarray, text: str, y: int, scale: float = 0.55, color: tuple[int, int, int] = (255, 255, 255)) -> None:
+def _label(
+    img: np.ndarray, text: str, y: int, scale: float = 0.55, color: tuple[int, int, int] = (255, 255, 255)
+) -> None:
     cv2.putText(img, text, (8, y), cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), 3, cv2.LINE_AA)
     cv2.putText(img, text, (8, y), cv2.FONT_HERSHEY_SIMPLEX, scale, color, 1, cv2.LINE_AA)
 

@@ -31,7 +31,12 @@ def build_kinova(grip_force_n: float) -> mjcf.RootElement:
     for joint in jaco.joints:
         kp, kv, torque = _SERVO_LARGE if joint.name in _LARGE else _SERVO_SMALL
         arm.actuator.add(
-            "position", name=joint.name, joint=joint, kp=kp, kv=kv, forcerange=[-torque, torque],
+            "position",
+            name=joint.name,
+            joint=joint,
+            kp=kp,
+            kv=kv,
+            forcerange=[-torque, torque],
         )
     jaco.wrist_site.attach(build_gripper(grip_force_n))
     return arm

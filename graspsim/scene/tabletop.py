@@ -30,8 +30,8 @@ TABLE_HEIGHT_M = 0.75  # floor at z = -0.75
 ROBOT_BASE_POS = (0.0, -0.45, 0.0)
 ROBOT_BASE_YAW = math.pi / 2  # the arm's +x (its reach at joint 1 = 0) points along world +y
 OVERHEAD_CAMERA_POS = (0.0, 0.0, 0.70)
-SIDE_CAMERA_EYE = (0.75, 0.45, 0.40)
-SIDE_CAMERA_TARGET = (0.0, -0.05, 0.10)
+SIDE_CAMERA_EYE = (0.85, 0.55, 0.50)
+SIDE_CAMERA_TARGET = (0.0, -0.10, 0.18)
 # object centres are placed inside this region: the table less a margin, all of it in reach and in view
 WORKSPACE_XY = ((-0.20, 0.20), (-0.15, 0.15))
 PARK_ORIGIN = (0.0, -6.0, -0.4)
@@ -71,34 +71,101 @@ def _configure(root: mjcf.RootElement, offscreen: tuple[int, int]) -> None:
 
 def _add_world(root: mjcf.RootElement, camera: CameraSpec) -> None:
     assets = root.asset
-    assets.add("texture", name="floor_tex", type="2d", builtin="checker", width=256, height=256,
-               rgb1=[0.42, 0.42, 0.44], rgb2=[0.36, 0.36, 0.38])
+    assets.add(
+        "texture",
+        name="sky",
+        type="skybox",
+        builtin="gradient",
+        width=64,
+        height=64,
+        rgb1=[0.55, 0.6, 0.66],
+        rgb2=[0.12, 0.13, 0.15],
+    )
+    assets.add(
+        "texture",
+        name="floor_tex",
+        type="2d",
+        builtin="checker",
+        width=256,
+        height=256,
+        rgb1=[0.42, 0.42, 0.44],
+        rgb2=[0.36, 0.36, 0.38],
+    )
     assets.add("material", name="floor_mat", texture="floor_tex", texrepeat=[6, 6])
-    assets.add("texture", name="table_tex", type="2d", builtin="flat", width=64, height=64,
-               rgb1=[0.78, 0.66, 0.50], rgb2=[0.74, 0.62, 0.47], mark="random", random=0.05,
-               markrgb=[0.70, 0.58, 0.44])
+    assets.add(
+        "texture",
+        name="table_tex",
+        type="2d",
+        builtin="flat",
+        width=64,
+        height=64,
+        rgb1=[0.78, 0.66, 0.50],
+        rgb2=[0.74, 0.62, 0.47],
+        mark="random",
+        random=0.05,
+        markrgb=[0.70, 0.58, 0.44],
+    )
     assets.add("material", name="table_mat", texture="table_tex", texrepeat=[3, 3], specular=0.1)
     world = root.worldbody
-    world.add("geom", name="floor", type="plane", size=[3, 3, 0.1], pos=[0, 0, -TABLE_HEIGHT_M],
-              material="floor_mat")
+    world.add("geom", name="floor", type="plane", size=[3, 3, 0.1], pos=[0, 0, -TABLE_HEIGHT_M], material="floor_mat")
     hx, hy = TABLE_HALF_XY
-    world.add("geom", name="table", type="box", size=[hx, hy, TABLE_THICKNESS_M / 2],
-              pos=[0, 0, -TABLE_THICKNESS_M / 2], material="table_mat", friction=[0.8, 0.005, 0.0001])
+    world.add(
+        "geom",
+        name="table",
+        type="box",
+        size=[hx, hy, TABLE_THICKNESS_M / 2],
+        pos=[0, 0, -TABLE_THICKNESS_M / 2],
+        material="table_mat",
+        friction=[0.8, 0.005, 0.0001],
+    )
     leg_h = (TABLE_HEIGHT_M - TABLE_THICKNESS_M) / 2
     for i, (sx, sy) in enumerate([(1, 1), (-1, 1), (1, -1), (-1, -1)]):
-        world.add("geom", name=f"table_leg{i}", type="box", size=[0.02, 0.02, leg_h],
-                  pos=[sx * (hx - 0.04), sy * (hy - 0.04), -TABLE_THICKNESS_M - leg_h], rgba=[0.3, 0.25, 0.2, 1])
+        world.add(
+            "geom",
+            name=f"table_leg{i}",
+            type="box",
+            size=[0.02, 0.02, leg_h],
+            pos=[sx * (hx - 0.04), sy * (hy - 0.04), -TABLE_THICKNESS_M - leg_h],
+            rgba=[0.3, 0.25, 0.2, 1],
+        )
     px, py, _ = ROBOT_BASE_POS
-    world.add("geom", name="pedestal", type="box", size=[0.11, 0.11, TABLE_HEIGHT_M / 2],
-              pos=[px, py, -TABLE_HEIGHT_M / 2], rgba=[0.25, 0.26, 0.28, 1])
+    world.add(
+        "geom",
+        name="pedestal",
+        type="box",
+        size=[0.11, 0.11, TABLE_HEIGHT_M / 2],
+        pos=[px, py, -TABLE_HEIGHT_M / 2],
+        rgba=[0.25, 0.26, 0.28, 1],
+    )
     # room light: a key light from above, a weaker fill from the side; the headlight adds ambient
-    world.add("light", name="key", directional=True, pos=[0.3, 0.4, 2.0], dir=[-0.15, -0.2, -1.0],
-              diffuse=[0.65, 0.65, 0.62], specular=[0.1, 0.1, 0.1], castshadow=True)
-    world.add("light", name="fill", directional=True, pos=[-1.0, 0.5, 1.5], dir=[0.6, -0.3, -0.7],
-              diffuse=[0.25, 0.25, 0.27], specular=[0, 0, 0], castshadow=False)
+    world.add(
+        "light",
+        name="key",
+        directional=True,
+        pos=[0.3, 0.4, 2.0],
+        dir=[-0.15, -0.2, -1.0],
+        diffuse=[0.65, 0.65, 0.62],
+        specular=[0.1, 0.1, 0.1],
+        castshadow=True,
+    )
+    world.add(
+        "light",
+        name="fill",
+        directional=True,
+        pos=[-1.0, 0.5, 1.5],
+        dir=[0.6, -0.3, -0.7],
+        diffuse=[0.25, 0.25, 0.27],
+        specular=[0, 0, 0],
+        castshadow=False,
+    )
     world.add("camera", name="overhead", pos=list(OVERHEAD_CAMERA_POS), quat=[1, 0, 0, 0], fovy=camera.fovy_deg)
-    world.add("camera", name="side", pos=list(SIDE_CAMERA_EYE),
-              xyaxes=_look_at_xyaxes(SIDE_CAMERA_EYE, SIDE_CAMERA_TARGET), fovy=50)
+    world.add(
+        "camera",
+        name="side",
+        pos=list(SIDE_CAMERA_EYE),
+        xyaxes=_look_at_xyaxes(SIDE_CAMERA_EYE, SIDE_CAMERA_TARGET),
+        fovy=50,
+    )
 
 
 def _add_objects(root: mjcf.RootElement, objects: tuple[ObjectSpec, ...]) -> None:
@@ -107,10 +174,17 @@ def _add_objects(root: mjcf.RootElement, objects: tuple[ObjectSpec, ...]) -> Non
         body.add("freejoint", name=object_name(obj.id))
         spheres = obj.family == "sphere"
         body.add(
-            "geom", name=object_name(obj.id), type=obj.family, size=list(obj.size), density=obj.density,
-            rgba=list(obj.rgba), contype=0, conaffinity=0,
+            "geom",
+            name=object_name(obj.id),
+            type=obj.family,
+            size=list(obj.size),
+            density=obj.density,
+            rgba=list(obj.rgba),
+            contype=0,
+            conaffinity=0,
             # a ball on a table needs rolling friction (condim 6) or it rolls off at the slightest touch
-            condim=6 if spheres else 3, friction=[obj.friction, 0.005, 0.0005 if spheres else 0.0001],
+            condim=6 if spheres else 3,
+            friction=[obj.friction, 0.005, 0.0005 if spheres else 0.0001],
         )
 
 

@@ -45,9 +45,7 @@ CAMERAS: dict[str, CameraSpec] = {
     # Orbbec Femto W-like: its depth sensor is the Azure Kinect / Femto Bolt ToF family, whose 640 x 576
     # narrow mode has f about 504 px; colour is registered to depth, so one K serves both images.
     # At 0.70 m above the table it sees 0.89 x 0.80 m, the whole 0.6 x 0.5 m table.
-    "femto_w": CameraSpec(
-        "femto_w", 640, 576, 504.0, 0.25, 2.5, "Orbbec Femto W-like RGB-D, depth-registered colour"
-    ),
+    "femto_w": CameraSpec("femto_w", 640, 576, 504.0, 0.25, 2.5, "Orbbec Femto W-like RGB-D, depth-registered colour"),
 }
 
 

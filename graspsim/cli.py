@@ -1,0 +1,184 @@
+"""The `graspsim` command: run a protocol, show an attempt, list policies."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import graspsim  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
+from graspsim.config import AttemptConfig, ExecutionConfig, SceneConfig, ScoringConfig
+from graspsim.errors import GraspsimError, SpecError
+from graspsim.policy import BUILTIN_POLICIES, PolicyRef, load_policy, parse_policy_args
+from graspsim.robots import ROBOTS
+
+LAYOUTS = ("single",)
+LIGHTS = ("normal",)
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def _add_scene_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--robot", default="ec66", choices=sorted(ROBOTS), help="arm with the parallel gripper")
+    p.add_argument("--objects", default="primitives", help="object set: a name in scenes/ or a .toml path")
+    p.add_argument("--layout", default="single", choices=LAYOUTS)
+    p.add_argument("--light", default="normal", choices=LIGHTS)
+    p.add_argument("--grip-force", type=float, default=ExecutionConfig.grip_force_n, help="jaw force limit, N")
+    p.add_argument("--lift-height", type=float, default=ScoringConfig.lift_height_m, help="success height, m")
+    p.add_argument("--hold", type=float, default=ScoringConfig.hold_s, help="success hold time, s")
+
+
+def _add_policy_args(p: argparse.ArgumentParser, default: str | None) -> None:
+    p.add_argument(
+        "--policy",
+        default=default,
+        required=default is None,
+        help="built-in name, module:factory, or path/to/file.py:factory",
+    )
+    p.add_argument(
+        "--policy-arg",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="keyword argument for the policy factory (repeatable)",
+    )
+
+
+def _config(args: argparse.Namespace) -> AttemptConfig:
+    for name, value in (("--grip-force", args.grip_force), ("--lift-height", args.lift_height), ("--hold", args.hold)):
+        if not value > 0:
+            raise SpecError("command line", name, value, "must be positive")
+    return AttemptConfig(
+        scene=SceneConfig(robot=args.robot, objects=args.objects, layout=args.layout, light=args.light),
+        execution=dataclasses.replace(ExecutionConfig(), grip_force_n=args.grip_force),
+        scoring=dataclasses.replace(ScoringConfig(), lift_height_m=args.lift_height, hold_s=args.hold),
+    )
+
+
+def _policy_ref(args: argparse.Namespace) -> PolicyRef:
+    ref = PolicyRef(args.policy, parse_policy_args(args.policy_arg))
+    load_policy(ref)  # fail here, before any attempt, if it cannot be loaded
+    return ref
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from graspsim.protocol.runner import RunRequest, run_protocol
+    from graspsim.report.summary import format_table
+    from graspsim.scene.objects import load_object_set
+
+    config = _config(args)
+    load_object_set(config.scene.objects)  # validate before any worker starts
+    request = RunRequest(config, _policy_ref(args), args.attempts, args.seed)
+    out = (
+        Path(args.out)
+        if args.out
+        else Path("runs") / f"{args.policy.replace('/', '_').replace(':', '_')}-{args.robot}-s{args.seed}"
+    )
+    bar = tqdm(
+        total=args.attempts, disable=args.quiet, unit="attempt", dynamic_ncols=True, file=sys.stderr, mininterval=0.5
+    )
+    tally = {"n": 0, "ok": 0}
+
+    def on_record(rec: dict[str, Any]) -> None:
+        tally["n"] += 1
+        tally["ok"] += int(rec["outcome"]["success"])
+        bar.update(1)
+        bar.set_postfix_str(f"success {tally['ok']}/{tally['n']} ({100 * tally['ok'] / tally['n']:.1f} %)")
+
+    try:
+        summary = run_protocol(request, out, workers=args.workers, on_record=on_record)
+    finally:
+        bar.close()
+    if not args.quiet:
+        print(format_table(summary))
+        print(f"\nwrote {out / 'attempts.jsonl'} and {out / 'summary.json'}")
+    return 0
+
+
+def cmd_show(args: argparse.Namespace) -> int:
+    from graspsim.protocol.runner import AttemptRunner
+    from graspsim.report.strip import render_strip
+
+    runner = AttemptRunner(_config(args), _policy_ref(args))
+    record = render_strip(runner, args.seed, args.index, args.out)
+    outcome = record["outcome"]
+    print(f"{args.out}: attempt {args.index} of seed {args.seed}: {outcome['category']}")
+    return 0
+
+
+def cmd_policies(args: argparse.Namespace) -> int:
+    rows = [
+        {
+            "name": p.name,
+            "inputs": p.inputs,
+            "parameters": p.parameters,
+            "checkpoint": None,
+            "paper": p.paper or None,
+            "description": p.description,
+        }
+        for p in BUILTIN_POLICIES.values()
+    ]
+    if args.json:
+        print(json.dumps(rows, indent=2))
+    else:
+        print(f"{'name':<10}{'inputs':<14}{'parameters':<28}description")
+        for r in rows:
+            params = ", ".join(f"{k}={v}" for k, v in r["parameters"].items())
+            print(f"{r['name']:<10}{r['inputs']:<14}{params:<28}{r['description']}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="graspsim", description=__doc__)
+    parser.add_argument("--version", action="version", version=f"graspsim {graspsim.__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    run = sub.add_parser("run", help="run grasp attempts and write attempts.jsonl + summary.json")
+    _add_policy_args(run, None)
+    _add_scene_args(run)
+    run.add_argument("--attempts", type=_positive_int, default=200)
+    run.add_argument("--seed", type=int, default=0)
+    run.add_argument("--workers", type=_positive_int, default=1)
+    run.add_argument("--out", default=None, help="run directory (resumed if it holds the same run)")
+    run.add_argument("--quiet", action="store_true", help="no progress bar and no table")
+    run.set_defaults(func=cmd_run)
+
+    show = sub.add_parser("show", help="render one attempt as a strip of side-camera frames")
+    _add_policy_args(show, "oracle")
+    _add_scene_args(show)
+    show.add_argument("--seed", type=int, default=0)
+    show.add_argument("--index", type=int, default=0)
+    show.add_argument("--out", required=True, help="PNG file to write")
+    show.set_defaults(func=cmd_show)
+
+    pol = sub.add_parser("policies", help="list the built-in policies")
+    pol.add_argument("--json", action="store_true")
+    pol.set_defaults(func=cmd_policies)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except GraspsimError as exc:
+        print(f"graspsim: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("graspsim: interrupted; run the same command again to resume", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
