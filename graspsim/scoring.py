@@ -51,6 +51,7 @@ def _measurements(trace: Trace) -> dict[str, Any]:
         "contacts_at_close": list(trace.close_contacts),
         "table_force_n": r(trace.table_force_n),
         "target_push_m": r(trace.target_push_m),
+        "target_force_n": r(trace.target_force_n),
         "sim_time_s": r(trace.sim_time_s),
         "ik_failure": trace.ik_failure,
         "unstable": trace.unstable,
@@ -64,7 +65,8 @@ def judge(trace: Trace, rules: ScoringConfig) -> Outcome:
         return Outcome(False, "unreachable", meas)
     if trace.unstable is not None:
         return Outcome(False, "sim_unstable", meas)
-    if trace.table_force_n > rules.table_force_limit_n or trace.target_push_m > rules.push_limit_m:
+    struck = trace.table_force_n > rules.table_force_limit_n or trace.target_force_n > rules.strike_force_limit_n
+    if struck or trace.target_push_m > rules.push_limit_m:
         return Outcome(False, "collision", meas)
     held = trace.hold_samples > 0 and trace.hold_ok_samples == trace.hold_samples
     if held and trace.final_rise_m >= rules.lift_height_m:

@@ -54,6 +54,7 @@ class Trace:
     phase_reached: str = "plan"
     table_force_n: float = 0.0  # largest robot-table contact force before the jaws closed
     target_push_m: float = 0.0  # how far the target slid before the jaws closed
+    target_force_n: float = 0.0  # largest force the robot pressed on the target with before closing
     close_opening_m: float = float("nan")
     close_contacts: tuple[bool, bool] = (False, False)
     rest_z: float = float("nan")
@@ -138,7 +139,8 @@ class Executor:
         t0 = d.time
 
         def monitor_pre_close() -> None:
-            trace.table_force_n = max(trace.table_force_n, scene.robot_table_force())
+            trace.table_force_n = max(trace.table_force_n, scene.robot_contact_force(scene.table_geom))
+            trace.target_force_n = max(trace.target_force_n, scene.robot_contact_force(scene.target_geom))
             push = float(np.linalg.norm(scene.target_com()[:2] - rest[:2]))
             trace.target_push_m = max(trace.target_push_m, push)
 

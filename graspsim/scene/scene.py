@@ -67,16 +67,23 @@ class Scene:
         return index % len(self.objects)
 
     def reset(self, rng: np.random.Generator, index: int) -> PlacedObject:
-        """Reset physics, park every object, put this attempt's object on the table and let it settle."""
+        """Reset physics and place this attempt's object (chosen by index, posed by rng), settled."""
+        x, y, yaw = sample_single_pose(rng)
+        return self.place(self.objects[self.object_for_index(index)].id, x, y, yaw)
+
+    def place(self, object_id: str, x: float, y: float, yaw: float) -> PlacedObject:
+        """Reset physics, park every object, put one on the table at (x, y, yaw) and let it settle."""
         m, d = self.model, self.data
+        ids = [o.id for o in self.objects]
+        if object_id not in ids:
+            raise KeyError(f"object {object_id!r} is not in set {self.config.scene.objects!r}")
         mujoco.mj_resetData(m, d)
         for k, adr in enumerate(self._obj_qadr):
             self._activate(k, False)
             d.qpos[adr : adr + 3] = park_position(k)
             d.qpos[adr + 3 : adr + 7] = (1.0, 0.0, 0.0, 0.0)
-        self.target_index = self.object_for_index(index)
+        self.target_index = ids.index(object_id)
         obj = self.objects[self.target_index]
-        x, y, yaw = sample_single_pose(rng)
         self._activate(self.target_index, True)
         adr = self._obj_qadr[self.target_index]
         d.qpos[adr : adr + 3] = (x, y, TABLE_Z + obj.rest_height + 0.001)
@@ -134,16 +141,13 @@ class Scene:
         other = np.where(g[:, 0] == target, g[:, 1], g[:, 0])[with_target]
         return bool(self.is_left[other].any()), bool(self.is_right[other].any())
 
-    def robot_table_force(self) -> float:
-        """Largest normal force between any robot geom and the table now."""
+    def robot_contact_force(self, geom: int) -> float:
+        """Largest normal force between any robot geom and `geom` (the table, the target) now."""
         d = self.data
         if d.ncon == 0:
             return 0.0
         g = d.contact.geom[: d.ncon]
-        hits = np.nonzero(
-            ((g[:, 0] == self.table_geom) & self.is_robot[g[:, 1]])
-            | ((g[:, 1] == self.table_geom) & self.is_robot[g[:, 0]])
-        )[0]
+        hits = np.nonzero(((g[:, 0] == geom) & self.is_robot[g[:, 1]]) | ((g[:, 1] == geom) & self.is_robot[g[:, 0]]))[0]
         force = np.zeros(6)
         worst = 0.0
         for i in hits:

@@ -1,0 +1,88 @@
+"""The command line: listing, bad input with clear errors, a user's policy file, the attempt strip."""
+
+import json
+import textwrap
+
+import cv2
+import pytest
+
+from graspsim.cli import main
+from graspsim.errors import SpecError
+from graspsim.scene.objects import load_object_set
+
+
+def test_policies_json(capsys):
+    assert main(["policies", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    names = {r["name"] for r in rows}
+    assert {"oracle", "random"} <= names
+    for r in rows:
+        assert set(r) >= {"name", "inputs", "parameters", "checkpoint", "paper"}
+
+
+def test_unknown_object_set_is_a_clear_error(capsys, tmp_path):
+    assert main(["run", "--policy", "oracle", "--objects", "nope", "--attempts", "1", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "nope" in err and "objects" in err
+
+
+def test_unloadable_policy_fails_before_any_attempt(capsys, tmp_path):
+    assert main(["run", "--policy", "no_such_module:make", "--attempts", "1", "--out", str(tmp_path / "r")]) == 2
+    assert "no_such_module" in capsys.readouterr().err
+    assert not (tmp_path / "r" / "attempts.jsonl").exists()
+
+
+@pytest.mark.parametrize(
+    "body, field, value",
+    [
+        ('[[objects]]\nid = "a"\nfamily = "box"\nsize = [0.02, -0.01, 0.02]\ndensity = 500\n', "objects.0.size", "-0.01"),
+        ('[[objects]]\nid = "a"\nfamily = "cone"\nsize = [0.02]\ndensity = 500\n', "objects.0.family", "cone"),
+        ('[[objects]]\nid = "a"\nfamily = "box"\nsize = [0.02, 0.02, 0.02]\ndensity = 500\ncolour = 1\n',
+         "objects.0.colour", "1"),
+    ],
+)
+def test_bad_object_set_names_file_field_and_value(tmp_path, body, field, value):
+    path = tmp_path / "bad.toml"
+    path.write_text('name = "bad"\n' + body)
+    with pytest.raises(SpecError) as info:
+        load_object_set(str(path))
+    message = str(info.value)
+    assert str(path) in message and field in message and value in message
+
+
+def test_user_policy_file_runs(tmp_path, capsys):
+    """The README's example policy, written outside the repository, runs through `graspsim run`."""
+    policy = tmp_path / "my_policy.py"
+    policy.write_text(textwrap.dedent(
+        """
+        import numpy as np
+        from graspsim import GraspPrediction, Observation
+
+        class CentreOfNearestBlob:
+            name = "nearest-blob"
+
+            def predict(self, obs: Observation) -> GraspPrediction:
+                depth = obs.depth
+                table = np.median(depth[depth > 0])
+                v, u = np.nonzero((depth > 0) & (depth < table - 0.01))
+                if len(u) == 0:
+                    return GraspPrediction(obs.width / 2, obs.height / 2, 0.0, 30.0)
+                return GraspPrediction(float(u.mean()), float(v.mean()), 0.0, 60.0, quality=1.0)
+
+        def make_policy():
+            return CentreOfNearestBlob()
+        """
+    ))
+    out = tmp_path / "run"
+    code = main(["run", "--policy", f"{policy}:make_policy", "--attempts", "2", "--out", str(out), "--quiet"])
+    assert code == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["attempts"] == 2
+    assert sum(summary["outcomes"].values()) == 2
+
+
+def test_show_writes_a_strip(tmp_path):
+    out = tmp_path / "strip.png"
+    assert main(["show", "--robot", "ec66", "--seed", "0", "--index", "1", "--out", str(out)]) == 0
+    image = cv2.imread(str(out))
+    assert image is not None and image.shape[1] >= 5 * 400  # five frames side by side
