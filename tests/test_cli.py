@@ -35,10 +35,17 @@ def test_unloadable_policy_fails_before_any_attempt(capsys, tmp_path):
 @pytest.mark.parametrize(
     "body, field, value",
     [
-        ('[[objects]]\nid = "a"\nfamily = "box"\nsize = [0.02, -0.01, 0.02]\ndensity = 500\n', "objects.0.size", "-0.01"),
+        (
+            '[[objects]]\nid = "a"\nfamily = "box"\nsize = [0.02, -0.01, 0.02]\ndensity = 500\n',
+            "objects.0.size",
+            "-0.01",
+        ),
         ('[[objects]]\nid = "a"\nfamily = "cone"\nsize = [0.02]\ndensity = 500\n', "objects.0.family", "cone"),
-        ('[[objects]]\nid = "a"\nfamily = "box"\nsize = [0.02, 0.02, 0.02]\ndensity = 500\ncolour = 1\n',
-         "objects.0.colour", "1"),
+        (
+            '[[objects]]\nid = "a"\nfamily = "box"\nsize = [0.02, 0.02, 0.02]\ndensity = 500\ncolour = 1\n',
+            "objects.0.colour",
+            "1",
+        ),
     ],
 )
 def test_bad_object_set_names_file_field_and_value(tmp_path, body, field, value):
@@ -53,8 +60,9 @@ def test_bad_object_set_names_file_field_and_value(tmp_path, body, field, value)
 def test_user_policy_file_runs(tmp_path, capsys):
     """The README's example policy, written outside the repository, runs through `graspsim run`."""
     policy = tmp_path / "my_policy.py"
-    policy.write_text(textwrap.dedent(
-        """
+    policy.write_text(
+        textwrap.dedent(
+            """
         import numpy as np
         from graspsim import GraspPrediction, Observation
 
@@ -72,7 +80,8 @@ def test_user_policy_file_runs(tmp_path, capsys):
         def make_policy():
             return CentreOfNearestBlob()
         """
-    ))
+        )
+    )
     out = tmp_path / "run"
     code = main(["run", "--policy", f"{policy}:make_policy", "--attempts", "2", "--out", str(out), "--quiet"])
     assert code == 0

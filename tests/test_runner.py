@@ -36,8 +36,21 @@ def test_outcomes_independent_of_workers_and_repeatable(one_worker_run, tmp_path
 
 def test_summary_fields(one_worker_run):
     summary = json.loads((one_worker_run / "summary.json").read_text())
-    for key in ("protocol", "policy", "graspsim_version", "config", "attempts", "successes", "success_rate",
-                "ci95", "outcomes", "per_object", "per_light", "wall_s", "timings"):
+    for key in (
+        "protocol",
+        "policy",
+        "graspsim_version",
+        "config",
+        "attempts",
+        "successes",
+        "success_rate",
+        "ci95",
+        "outcomes",
+        "per_object",
+        "per_light",
+        "wall_s",
+        "timings",
+    ):
         assert key in summary, key
     assert summary["attempts"] == 6 and summary["successes"] == 6
     assert summary["config"]["config"]["scoring"]["lift_height_m"] == 0.10

@@ -11,8 +11,15 @@ RULES = ScoringConfig()
 
 
 def held(**kw):
-    base = dict(hold_samples=100, hold_ok_samples=100, final_rise_m=0.15, max_rise_m=0.15,
-                close_contacts=(True, True), close_opening_m=0.04, phase_reached="done")
+    base = dict(
+        hold_samples=100,
+        hold_ok_samples=100,
+        final_rise_m=0.15,
+        max_rise_m=0.15,
+        close_contacts=(True, True),
+        close_opening_m=0.04,
+        phase_reached="done",
+    )
     base.update(kw)
     return Trace(**base)
 

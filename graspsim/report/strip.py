@@ -41,8 +41,11 @@ def render_strip(runner: AttemptRunner, seed: int, index: int, out: str | Path) 
     renderer = mujoco.Renderer(scene.model, height=FRAME_H, width=FRAME_W)
     side = scene.model.camera("side").id
     frames: list[tuple[str, np.ndarray]] = []
+    overhead: list[np.ndarray] = []
 
     def hook(phase: str) -> None:
+        if phase == "before":
+            overhead.append(runner.camera.render_rgb(scene.data))
         renderer.update_scene(scene.data, camera=side)
         frames.append((phase, renderer.render().copy()))
 
@@ -54,7 +57,10 @@ def render_strip(runner: AttemptRunner, seed: int, index: int, out: str | Path) 
         img = np.ascontiguousarray(img)
         _label(img, phase, 22)
         panels.append(img)
-    # what the policy saw, re-rendered at the attempt's start is not possible after the fact: use the journal
+    if overhead:  # what the policy saw, with its prediction drawn on it
+        view = np.ascontiguousarray(_overhead_panel(overhead[0], record))
+        _label(view, "policy view", 22)
+        panels.append(view)
     strip = np.concatenate(panels, axis=1) if panels else np.zeros((FRAME_H, FRAME_W, 3), np.uint8)
     banner = np.full((44, strip.shape[1], 3), 30, np.uint8)
     ok = outcome["success"]

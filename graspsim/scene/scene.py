@@ -147,7 +147,8 @@ class Scene:
         if d.ncon == 0:
             return 0.0
         g = d.contact.geom[: d.ncon]
-        hits = np.nonzero(((g[:, 0] == geom) & self.is_robot[g[:, 1]]) | ((g[:, 1] == geom) & self.is_robot[g[:, 0]]))[0]
+        pairs = ((g[:, 0] == geom) & self.is_robot[g[:, 1]]) | ((g[:, 1] == geom) & self.is_robot[g[:, 0]])
+        hits = np.nonzero(pairs)[0]
         force = np.zeros(6)
         worst = 0.0
         for i in hits:
