@@ -46,6 +46,7 @@ class ExecutionConfig:
     ik_position_tol_m: float = 0.002
     ik_rotation_tol_rad: float = 0.02
     ik_max_iters: int = 200
+    ik_min_link_height_m: float = 0.06  # an IK solution with an arm link (elbow, wrist) lower than this is refused
     descend_waypoints: int = 5  # Cartesian waypoints along the descent and the lift, so both stay straight
     control_period_steps: int = 5  # actuator targets are updated every 5 physics steps (100 Hz at 2 ms)
 

@@ -55,6 +55,27 @@ class IKSolver:
         home[self._qadr] = robot.home_qpos
         self.posture_task.set_target(home)
         self.limits = [mink.ConfigurationLimit(self.model, min_distance_from_limits=_LIMIT_MARGIN_RAD)]
+        # the arm's moving links other than the gripper: none may end below the table top plus a margin
+        gripper_root = self.model.body(robot.gripper_prefix).id
+        self._link_bodies = np.array(
+            [
+                b
+                for b in range(1, self.model.nbody)
+                if int(self.model.body_weldid[b]) != 0 and not self._descends_from(b, gripper_root)
+            ]
+        )
+
+    def _descends_from(self, body: int, ancestor: int) -> bool:
+        while body > 0:
+            if body == ancestor:
+                return True
+            body = int(self.model.body_parentid[body])
+        return False
+
+    def links_clear_table(self) -> bool:
+        """Whether every arm link (gripper aside) of the current IK configuration is above the table."""
+        heights = self.configuration.data.xpos[self._link_bodies, 2]
+        return bool(np.all(heights >= self.config.ik_min_link_height_m))
 
     def tcp_pose(self, arm_qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Forward kinematics: TCP position and rotation matrix for the given arm joints."""
@@ -112,5 +133,10 @@ class IKSolver:
         limited = self._limited
         lo, hi = self._range[:, 0], self._range[:, 1]
         in_limits = bool(np.all(~limited | ((qpos >= lo - 1e-6) & (qpos <= hi + 1e-6))))
-        converged = pos_err <= cfg.ik_position_tol_m and rot_err <= cfg.ik_rotation_tol_rad and in_limits
+        converged = (
+            pos_err <= cfg.ik_position_tol_m
+            and rot_err <= cfg.ik_rotation_tol_rad
+            and in_limits
+            and self.links_clear_table()
+        )
         return IKResult(qpos, pos_err, rot_err, iterations, converged)
