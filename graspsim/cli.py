@@ -117,25 +117,74 @@ def cmd_show(args: argparse.Namespace) -> int:
     return 0
 
 
+def _policy_rows() -> list[dict[str, Any]]:
+    rows = []
+    for p in BUILTIN_POLICIES.values():
+        checkpoint = p.checkpoint()
+        rows.append(
+            {
+                "name": p.name,
+                "inputs": p.inputs,
+                "parameters": p.parameter_count(),
+                "checkpoint": checkpoint if checkpoint and Path(checkpoint).is_file() else None,
+                "needs_checkpoint": p.network is not None,
+                "paper": p.paper or None,
+                "arguments": p.arguments,
+                "description": p.description,
+            }
+        )
+    return rows
+
+
+def _bench_policies(rows: list[dict[str, Any]], repeats: int) -> None:
+    """Median CPU milliseconds per predict() at batch 1 on one rendered observation.
+
+    Networks without a checkpoint are timed on their architecture with its initial weights: the time does
+    not depend on the weights.
+    """
+    import statistics
+    import time
+
+    import torch
+
+    from graspsim.map_adapter import MapNetworkPolicy
+    from graspsim.protocol.runner import AttemptRunner, attempt_rng
+    from policies.networks.factories import INPUT_SIZE, build_network
+
+    torch.set_num_threads(1)
+    runner = AttemptRunner(AttemptConfig(), PolicyRef("oracle"))
+    runner.scene.reset(attempt_rng(0, 0), 0)
+    obs = runner.observe(attempt_rng(0, 0))
+    for row in rows:
+        spec = BUILTIN_POLICIES[row["name"]]
+        if spec.network is not None and row["checkpoint"] is None:
+            arch, kind = spec.network
+            policy: Any = MapNetworkPolicy(build_network(arch, kind), kind, INPUT_SIZE[arch], name=spec.name)
+        else:
+            policy = load_policy(PolicyRef(spec.name))
+        policy.predict(obs)  # warm-up
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            policy.predict(obs)
+            times.append(1000.0 * (time.perf_counter() - t0))
+        row["cpu_ms"] = round(statistics.median(times), 2)
+
+
 def cmd_policies(args: argparse.Namespace) -> int:
-    rows = [
-        {
-            "name": p.name,
-            "inputs": p.inputs,
-            "parameters": p.parameters,
-            "checkpoint": None,
-            "paper": p.paper or None,
-            "description": p.description,
-        }
-        for p in BUILTIN_POLICIES.values()
-    ]
+    rows = _policy_rows()
+    if args.bench:
+        _bench_policies(rows, args.repeats)
     if args.json:
         print(json.dumps(rows, indent=2))
-    else:
-        print(f"{'name':<10}{'inputs':<14}{'parameters':<28}description")
-        for r in rows:
-            params = ", ".join(f"{k}={v}" for k, v in r["parameters"].items())
-            print(f"{r['name']:<10}{r['inputs']:<14}{params:<28}{r['description']}")
+        return 0
+    bench = " cpu ms (1 thread)" if args.bench else ""
+    print(f"{'name':<17}{'inputs':<14}{'parameters':>11}  {'checkpoint':<11}{bench}  paper / description")
+    for r in rows:
+        ckpt = "yes" if r["checkpoint"] else ("MISSING" if r["needs_checkpoint"] else "-")
+        ms = f"{r['cpu_ms']:>17.2f}" if args.bench else ""
+        about = r["paper"] or r["description"]
+        print(f"{r['name']:<17}{r['inputs']:<14}{r['parameters']:>11,}  {ckpt:<11}{ms}  {about}")
     return 0
 
 
@@ -164,6 +213,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     pol = sub.add_parser("policies", help="list the built-in policies")
     pol.add_argument("--json", action="store_true")
+    pol.add_argument("--bench", action="store_true", help="also time each policy: median CPU ms per image")
+    pol.add_argument("--repeats", type=_positive_int, default=20)
     pol.set_defaults(func=cmd_policies)
     return parser
 

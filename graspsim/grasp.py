@@ -123,3 +123,76 @@ def to_world(pred: GraspPrediction, obs: Observation, config: ExecutionConfig, t
         approach_height_m=config.approach_height_m,
         surface_z=surface_z,
     )
+
+
+# ---- map post-processing (GG-CNN style) -------------------------------------------------------------------
+
+WIDTH_UNIT_PX = 150.0  # map networks output width in units of 150 px of their input (DESIGN.md section 3)
+
+
+@dataclass(frozen=True)
+class MapGrasp:
+    """A grasp read off a network's maps, in network-input pixels."""
+
+    row: int
+    col: int
+    angle: float
+    width_px: float
+    quality: float
+
+
+def filter_maps(
+    q: np.ndarray, cos2: np.ndarray, sin2: np.ndarray, width: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Smooth and decode raw maps: (quality, angle, width in network pixels).
+
+    Gaussian sigma 2 on Q and on the angle, sigma 1 on the width (GG-CNN, GR-ConvNet).  The angle is smoothed
+    in its doubled-angle form (cos 2θ, sin 2θ) and then decoded as ½·atan2(sin 2θ, cos 2θ), which smooths
+    the angle without the wrap-around artefacts of filtering θ itself.
+    """
+    from scipy.ndimage import gaussian_filter
+
+    q_f = gaussian_filter(np.asarray(q, dtype=np.float64), 2.0)
+    cos_f = gaussian_filter(np.asarray(cos2, dtype=np.float64), 2.0)
+    sin_f = gaussian_filter(np.asarray(sin2, dtype=np.float64), 2.0)
+    angle = 0.5 * np.arctan2(sin_f, cos_f)
+    width_f = gaussian_filter(np.asarray(width, dtype=np.float64) * WIDTH_UNIT_PX, 1.0)
+    return q_f, angle, width_f
+
+
+def find_peaks(q: np.ndarray, k: int = 1, min_distance: int = 20, threshold: float = 0.2) -> list[tuple[int, int]]:
+    """Up to k local maxima of Q, best first, at least min_distance apart (the global maximum if none clears
+    the threshold, so a policy always has an answer)."""
+    from scipy.ndimage import maximum_filter
+
+    local_max = (q == maximum_filter(q, size=2 * min_distance + 1, mode="nearest")) & (q >= threshold)
+    rows, cols = np.nonzero(local_max)
+    order = np.argsort(-q[rows, cols], kind="stable")
+    peaks: list[tuple[int, int]] = []
+    for i in order:
+        r, c = int(rows[i]), int(cols[i])
+        if all(max(abs(r - pr), abs(c - pc)) > min_distance for pr, pc in peaks):
+            peaks.append((r, c))
+        if len(peaks) == k:
+            break
+    if not peaks:
+        r, c = np.unravel_index(int(np.argmax(q)), q.shape)
+        peaks = [(int(r), int(c))]
+    return peaks
+
+
+def decode_maps(
+    q: np.ndarray,
+    cos2: np.ndarray,
+    sin2: np.ndarray,
+    width: np.ndarray,
+    k: int = 1,
+    min_distance: int = 20,
+    threshold: float = 0.2,
+) -> list[MapGrasp]:
+    """Raw network maps (S x S each) to the k best grasps in network-input pixels."""
+    q_f, angle, width_f = filter_maps(q, cos2, sin2, width)
+    return [
+        MapGrasp(r, c, float(angle[r, c]), float(max(width_f[r, c], 0.0)), float(q_f[r, c]))
+        for r, c in find_peaks(q_f, k, min_distance, threshold)
+    ]

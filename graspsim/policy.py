@@ -2,8 +2,9 @@
 
 A policy is any object with predict(obs) -> GraspPrediction | Sequence[GraspPrediction] (best first).
 Optional attributes: `name`, `needs` (a set of what the observation must carry beyond RGB-D, such as
-{"mask"} or {"ground_truth"}) and `input_size`.  `--policy` takes a built-in name, `module:factory` or
-`path/to/file.py:factory`; the factory is called with the `--policy-arg key=value` pairs.
+{"mask"} or {"ground_truth"}) and `input_size`.  `--policy` takes a built-in name, `module:factory`,
+`path/to/file.py:factory` (the factory is called with the `--policy-arg key=value` pairs), or a TorchScript
+map network `path/model.pt`.
 """
 
 from __future__ import annotations
@@ -28,31 +29,104 @@ class Policy(Protocol):
 
 @dataclass(frozen=True)
 class BuiltinPolicy:
+    """A built-in policy: where its factory lives, what it sees, and (for networks) its architecture."""
+
     name: str
     target: str  # "module:factory"
-    inputs: str
+    inputs: str  # depth | rgb | rgbd | ground_truth | none
     description: str
     paper: str = ""
-    parameters: dict[str, Any] = field(default_factory=dict)
+    arguments: dict[str, Any] = field(default_factory=dict)
+    network: tuple[str, str] | None = None  # (architecture, input kind) for map networks
 
+    def parameter_count(self) -> int:
+        """Learned parameters (0 for the baselines), counted on the architecture itself."""
+        if self.network is None:
+            return 0
+        from policies.networks.factories import build_network
+
+        return sum(p.numel() for p in build_network(*self.network).parameters())
+
+    def checkpoint(self) -> str | None:
+        if self.network is None:
+            return None
+        from policies.networks.factories import default_checkpoint
+
+        return str(default_checkpoint(self.name))
+
+
+_GGCNN_PAPER = "Morrison, Corke, Leitner: Closing the loop for robotic grasping (GG-CNN), RSS 2018"
+_GGCNN2_PAPER = "Morrison, Corke, Leitner: Learning robust, real-time, reactive robotic grasping (GG-CNN2), IJRR 2020"
+_GRCONVNET_PAPER = "Kumra, Joshi, Sahin: Antipodal robotic grasping using GR-ConvNet, IROS 2020"
 
 BUILTIN_POLICIES: dict[str, BuiltinPolicy] = {
-    "oracle": BuiltinPolicy(
-        "oracle",
-        "policies.baselines:OraclePolicy",
-        "ground_truth",
-        "through the object's centroid, across its narrowest horizontal extent",
-        "",
-        {"margin_m": 0.02},
-    ),
-    "random": BuiltinPolicy(
-        "random",
-        "policies.baselines:RandomPolicy",
-        "none",
-        "uniform centre over the table in the image, uniform angle and width",
-        "",
-        {"max_opening_m": 0.085},
-    ),
+    p.name: p
+    for p in (
+        BuiltinPolicy(
+            "oracle",
+            "policies.baselines:OraclePolicy",
+            "ground_truth",
+            "through the object's centroid, across its narrowest horizontal extent",
+            "",
+            {"margin_m": 0.02},
+        ),
+        BuiltinPolicy(
+            "random",
+            "policies.baselines:RandomPolicy",
+            "none",
+            "uniform centre over the table in the image, uniform angle and width",
+            "",
+            {"max_opening_m": 0.085},
+        ),
+        BuiltinPolicy(
+            "heuristic",
+            "policies.heuristic:PrincipalAxisPolicy",
+            "depth",
+            "RANSAC table plane, largest blob above it, PCA principal axis, close across the minor axis",
+            "seed 000 sec. 2.1 (principal-axis methods: Suzuki and Oka; Zapata-Impata et al.)",
+            {"height_threshold_m": 0.008, "margin_m": 0.02, "choose": "largest"},
+        ),
+        BuiltinPolicy(
+            "ggcnn",
+            "policies.networks.factories:ggcnn",
+            "depth",
+            "GG-CNN, depth, 300 px",
+            _GGCNN_PAPER,
+            network=("ggcnn", "depth"),
+        ),
+        BuiltinPolicy(
+            "ggcnn2",
+            "policies.networks.factories:ggcnn2",
+            "depth",
+            "GG-CNN2, depth, 300 px",
+            _GGCNN2_PAPER,
+            network=("ggcnn2", "depth"),
+        ),
+        BuiltinPolicy(
+            "grconvnet",
+            "policies.networks.factories:grconvnet",
+            "rgbd",
+            "GR-ConvNet, RGB-D, 224 px",
+            _GRCONVNET_PAPER,
+            network=("grconvnet", "rgbd"),
+        ),
+        BuiltinPolicy(
+            "grconvnet-depth",
+            "policies.networks.factories:grconvnet_depth",
+            "depth",
+            "GR-ConvNet, depth, 224 px",
+            _GRCONVNET_PAPER,
+            network=("grconvnet", "depth"),
+        ),
+        BuiltinPolicy(
+            "grconvnet-rgb",
+            "policies.networks.factories:grconvnet_rgb",
+            "rgb",
+            "GR-ConvNet, RGB, 224 px",
+            _GRCONVNET_PAPER,
+            network=("grconvnet", "rgb"),
+        ),
+    )
 }
 
 
@@ -122,11 +196,39 @@ def _resolve_factory(spec: str) -> Any:
         raise PolicyError(f"--policy {spec!r}: {where} has no attribute {attr!r}") from None
 
 
+TORCHSCRIPT_SUFFIXES = (".pt", ".pth", ".ts", ".torchscript")
+
+
+def load_torchscript(path_text: str, top_k: int = 1) -> Policy:
+    """A TorchScript map network: forward(x) -> (q, cos2θ, sin2θ, width), with optional module attributes
+    `graspsim_input` ("depth" | "rgb" | "rgbd") and `graspsim_size` (int) telling the adapter how to feed it."""
+    import torch
+
+    from graspsim.map_adapter import INPUT_KINDS, MapNetworkPolicy
+
+    path = Path(path_text).expanduser()
+    if not path.is_file():
+        raise PolicyError(f"--policy {path_text!r}: no such file")
+    try:
+        module = torch.jit.load(str(path), map_location="cpu")
+    except Exception as exc:
+        raise PolicyError(f"--policy {path_text!r}: not a TorchScript module: {exc}") from exc
+    kind = str(getattr(module, "graspsim_input", "depth"))
+    size = int(getattr(module, "graspsim_size", 224))
+    if kind not in INPUT_KINDS:
+        raise PolicyError(f"--policy {path_text!r}: graspsim_input = {kind!r}, expected one of {INPUT_KINDS}")
+    return MapNetworkPolicy(module, kind, size, name=path.stem, top_k=top_k)
+
+
 def load_policy(ref: PolicyRef) -> Policy:
     """Build the policy, or raise PolicyError naming what failed (before any attempt runs)."""
+    if ref.spec.endswith(TORCHSCRIPT_SUFFIXES) and ":" not in Path(ref.spec).name:
+        return load_torchscript(ref.spec, **ref.kwargs)
     factory = _resolve_factory(ref.spec)
     try:
         policy = factory(**ref.kwargs)
+    except PolicyError:
+        raise
     except Exception as exc:
         raise PolicyError(f"--policy {ref.spec!r}: the factory raised {exc!r}") from exc
     if not callable(getattr(policy, "predict", None)):

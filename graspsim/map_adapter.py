@@ -1,0 +1,131 @@
+"""The map adapter: one implementation that feeds any map network and decodes its output.
+
+A map network has forward(x) -> (q, cos 2θ, sin 2θ, width), each [B, 1, S, S] (DESIGN.md section 3).  The
+adapter crops the observation to a square around the table (meta["workspace_px"], else the image centre),
+resizes it to S, normalises each modality, runs the module in eval mode under no_grad, post-processes the
+maps (graspsim.grasp.decode_maps) and maps the grasps back to observation pixels.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import torch
+
+from graspsim.grasp import GraspPrediction, decode_maps
+from graspsim.sensors.observation import Observation
+
+INPUT_KINDS = ("depth", "rgb", "rgbd")
+
+
+@dataclass(frozen=True)
+class Crop:
+    """A square crop of the observation and its scale to the network input."""
+
+    u0: int
+    v0: int
+    side: int
+    size: int
+
+    @property
+    def scale(self) -> float:
+        """Observation pixels per network pixel."""
+        return self.side / self.size
+
+    def to_observation(self, row: float, col: float) -> tuple[float, float]:
+        # pixel centres: network pixel c covers observation [u0 + c*s, u0 + (c+1)*s)
+        s = self.scale
+        return self.u0 + (col + 0.5) * s - 0.5, self.v0 + (row + 0.5) * s - 0.5
+
+
+def table_crop(obs: Observation, size: int) -> Crop:
+    """The largest square around the table that fits the image (the image centre without workspace_px)."""
+    h, w = obs.height, obs.width
+    if "workspace_px" in obs.meta:
+        u_min, v_min, u_max, v_max = obs.meta["workspace_px"]
+        side = int(round(max(u_max - u_min, v_max - v_min))) + 1
+        cu, cv = 0.5 * (u_min + u_max), 0.5 * (v_min + v_max)
+    else:
+        side, cu, cv = min(h, w), 0.5 * (w - 1), 0.5 * (h - 1)
+    side = max(8, min(side, h, w))
+    u0 = int(np.clip(round(cu - (side - 1) / 2), 0, w - side))
+    v0 = int(np.clip(round(cv - (side - 1) / 2), 0, h - side))
+    return Crop(u0, v0, side, size)
+
+
+def normalise_depth(depth: np.ndarray) -> np.ndarray:
+    """Missing readings filled by inpainting, then mean-subtracted and clipped to [-1, 1] (GG-CNN)."""
+    d = depth.astype(np.float32)
+    missing = (d <= 0).astype(np.uint8)
+    if missing.any():
+        valid = d[missing == 0]
+        fill = float(np.median(valid)) if valid.size else 0.0
+        scale = max(float(np.abs(d).max()), 1e-6)
+        d_scaled = np.where(missing == 1, fill, d) / scale
+        d = cv2.inpaint(d_scaled.astype(np.float32), missing, 1, cv2.INPAINT_NS) * scale
+    return np.clip(d - d.mean(), -1.0, 1.0)
+
+
+def normalise_rgb(rgb: np.ndarray) -> np.ndarray:
+    """[0, 1], then centred on the image mean (channels first)."""
+    x = rgb.astype(np.float32) / 255.0
+    return (x - x.mean()).transpose(2, 0, 1)
+
+
+def prepare_input(obs: Observation, kind: str, size: int) -> tuple[torch.Tensor, Crop]:
+    if kind not in INPUT_KINDS:
+        raise ValueError(f"input kind must be one of {INPUT_KINDS}, got {kind!r}")
+    crop = table_crop(obs, size)
+    sl = np.s_[crop.v0 : crop.v0 + crop.side, crop.u0 : crop.u0 + crop.side]
+    channels = []
+    if kind in ("rgb", "rgbd"):
+        rgb = cv2.resize(obs.rgb[sl], (size, size), interpolation=cv2.INTER_AREA)
+        channels.append(normalise_rgb(rgb))
+    if kind in ("depth", "rgbd"):
+        depth = cv2.resize(obs.depth[sl], (size, size), interpolation=cv2.INTER_NEAREST)
+        channels.append(normalise_depth(depth)[None])
+    x = np.concatenate(channels, axis=0)[None]
+    return torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32)), crop
+
+
+class MapNetworkPolicy:
+    """Any map network as a graspsim policy."""
+
+    def __init__(
+        self,
+        module: torch.nn.Module,
+        input_kind: str = "depth",
+        input_size: int = 224,
+        name: str = "map-network",
+        top_k: int = 1,
+        threads: int | None = None,
+    ) -> None:
+        if input_kind not in INPUT_KINDS:
+            raise ValueError(f"input kind must be one of {INPUT_KINDS}, got {input_kind!r}")
+        self.module = module.eval()
+        self.input_kind = input_kind
+        self.input_size = int(input_size)
+        self.name = name
+        self.top_k = top_k
+        self.needs = frozenset(
+            {"rgb"} if input_kind == "rgb" else {"depth"} if input_kind == "depth" else {"rgb", "depth"}
+        )
+        if threads is not None:
+            torch.set_num_threads(threads)
+
+    def maps(self, x: torch.Tensor) -> tuple[np.ndarray, ...]:
+        with torch.no_grad():
+            outputs = self.module(x)
+        return tuple(o[0, 0].detach().cpu().numpy() for o in outputs)
+
+    def predict(self, obs: Observation) -> list[GraspPrediction]:
+        x, crop = prepare_input(obs, self.input_kind, self.input_size)
+        q, cos2, sin2, width = self.maps(x)
+        grasps = decode_maps(q, cos2, sin2, width, k=self.top_k)
+        out = []
+        for g in grasps:
+            u, v = crop.to_observation(g.row, g.col)
+            out.append(GraspPrediction(u, v, g.angle, g.width_px * crop.scale, g.quality))
+        return out
