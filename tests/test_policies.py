@@ -1,0 +1,140 @@
+"""The policy interface: network sizes, the map adapter on known maps, loading, the heuristic."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from graspsim.errors import PolicyError
+from graspsim.grasp import WIDTH_UNIT_PX, decode_maps, find_peaks
+from graspsim.map_adapter import MapNetworkPolicy, prepare_input, table_crop
+from graspsim.policy import BUILTIN_POLICIES, PolicyRef, load_policy
+from graspsim.protocol.runner import AttemptRunner, attempt_rng
+from policies.networks import GGCNN, GGCNN2, GRConvNet
+
+
+@pytest.mark.parametrize(
+    "cls, channels, size, expected",
+    [(GGCNN, 1, 300, 62_420), (GGCNN2, 1, 300, 66_676), (GRConvNet, 4, 224, 1_900_900)],
+)
+def test_parameter_counts_and_shapes_match_the_papers(cls, channels, size, expected):
+    net = cls(channels)
+    assert sum(p.numel() for p in net.parameters()) == expected
+    outputs = net(torch.zeros(2, channels, size, size))
+    assert len(outputs) == 4
+    assert all(tuple(o.shape) == (2, 1, size, size) for o in outputs)
+
+
+def _synthetic_maps(size, row, col, angle, width_px):
+    q = np.zeros((size, size))
+    q[row, col] = 1.0
+    from scipy.ndimage import gaussian_filter
+
+    q = gaussian_filter(q, 3.0)
+    q /= q.max()
+    cos2 = np.full((size, size), math.cos(2 * angle))
+    sin2 = np.full((size, size), math.sin(2 * angle))
+    width = np.full((size, size), width_px / WIDTH_UNIT_PX)
+    return q, cos2, sin2, width
+
+
+@pytest.mark.parametrize("angle", [0.0, 0.6, -1.2, math.pi / 2 - 0.01])
+def test_decode_maps_finds_a_known_peak(angle):
+    maps = _synthetic_maps(224, 70, 150, angle, 42.0)
+    (g,) = decode_maps(*maps, k=1)
+    assert (g.row, g.col) == (70, 150)
+    assert g.angle == pytest.approx(angle, abs=1e-6)
+    assert g.width_px == pytest.approx(42.0, rel=1e-6)
+
+
+def test_top_k_peaks_are_suppressed_and_ordered():
+    q = np.zeros((100, 100))
+    q[20, 20], q[22, 22], q[70, 60] = 1.0, 0.9, 0.8  # the second is within the first's suppression radius
+    peaks = find_peaks(q, k=3, min_distance=10, threshold=0.1)
+    assert peaks == [(20, 20), (70, 60)]
+
+
+class _PeakNet(torch.nn.Module):
+    """A fake map network whose peak sits at a fixed network pixel."""
+
+    def __init__(self, size, row, col, angle, width_px):
+        super().__init__()
+        self.maps = [
+            torch.tensor(m, dtype=torch.float32)[None, None] for m in _synthetic_maps(size, row, col, angle, width_px)
+        ]
+
+    def forward(self, x):
+        return tuple(self.maps)
+
+
+def test_adapter_maps_the_peak_back_to_observation_pixels(ec66_runner):
+    ec66_runner.scene.reset(attempt_rng(0, 0), 0)
+    obs = ec66_runner.observe(attempt_rng(0, 0))
+    size = 224
+    policy = MapNetworkPolicy(_PeakNet(size, 100, 40, 0.5, 30.0), "rgbd", size)
+    (pred,) = policy.predict(obs)
+    crop = table_crop(obs, size)
+    assert pred.u == pytest.approx(crop.u0 + (40 + 0.5) * crop.side / size - 0.5)
+    assert pred.v == pytest.approx(crop.v0 + (100 + 0.5) * crop.side / size - 0.5)
+    assert pred.angle == pytest.approx(0.5, abs=1e-6)
+    assert pred.width == pytest.approx(30.0 * crop.side / size)
+    # the crop covers the whole table
+    u0, v0, u1, v1 = obs.meta["workspace_px"]
+    assert crop.u0 <= u0 + 1 and crop.v0 <= v0 + 1
+    assert crop.u0 + crop.side >= u1 and crop.v0 + crop.side >= v1
+
+
+def test_input_normalisation(ec66_runner):
+    ec66_runner.scene.reset(attempt_rng(0, 0), 0)
+    obs = ec66_runner.observe(attempt_rng(0, 0))
+    x, _ = prepare_input(obs, "rgbd", 224)
+    assert tuple(x.shape) == (1, 4, 224, 224)
+    assert float(x[0, :3].mean()) == pytest.approx(0.0, abs=1e-4)  # centred RGB
+    depth = x[0, 3]
+    assert float(depth.min()) >= -1.0 and float(depth.max()) <= 1.0
+    assert float(depth.mean()) == pytest.approx(0.0, abs=1e-4)
+
+
+def test_torchscript_policy_runs_an_attempt(tmp_path):
+    module = torch.jit.script(GGCNN2(1).eval())
+    path = tmp_path / "ggcnn2.pt"
+    torch.jit.save(module, str(path))
+    runner = AttemptRunner(
+        __import__("graspsim.config", fromlist=["AttemptConfig"]).AttemptConfig(), PolicyRef(str(path))
+    )
+    assert isinstance(runner.policy, MapNetworkPolicy)
+    record = runner.run(0, 0)
+    assert record["outcome"]["category"] not in ("policy_error", "error"), record["error"]
+    assert record["prediction"] is not None
+
+
+def test_network_without_checkpoint_says_so():
+    for name in ("ggcnn", "ggcnn2", "grconvnet"):
+        with pytest.raises(PolicyError, match="checkpoint"):
+            load_policy(PolicyRef(name))
+
+
+def test_every_builtin_is_listed_with_paper_and_parameters():
+    for name, spec in BUILTIN_POLICIES.items():
+        assert spec.inputs
+        if spec.network:
+            assert spec.paper and spec.parameter_count() > 0, name
+
+
+def test_heuristic_grasps_across_the_minor_axis(ec66_runner):
+    """The principal-axis grasp of a 120 x 40 mm box closes across its 40 mm side, through its centre."""
+    scene = ec66_runner.scene
+    scene.place("box_long_120x40x50", 0.05, 0.02, 0.3)
+    obs = ec66_runner.observe(attempt_rng(0, 0))
+    pred = load_policy(PolicyRef("heuristic")).predict(obs)
+    centre = scene.target_com()
+    u, v, _ = obs.project(np.array([[centre[0], centre[1], scene.target_top_z()]]))[0]
+    assert math.hypot(pred.u - u, pred.v - v) < 4.0
+    # long axis at yaw 0.3 in the world; the camera looks down with image y = -world y
+    closing_world = 0.3 + math.pi / 2
+    closing_image = -closing_world
+    diff = (pred.angle - closing_image + math.pi / 2) % math.pi - math.pi / 2
+    assert abs(diff) < math.radians(5)
+    width_m = pred.width * (obs.T_world_cam[2, 3] - scene.target_top_z()) / obs.K[0, 0]
+    assert 0.04 < width_m < 0.075
