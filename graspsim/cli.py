@@ -11,13 +11,15 @@ from pathlib import Path
 from typing import Any
 
 import graspsim  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
-from graspsim.config import AttemptConfig, ExecutionConfig, SceneConfig, ScoringConfig
+from graspsim.config import AttemptConfig, ExecutionConfig, SceneConfig, ScoringConfig, SensorConfig
 from graspsim.errors import GraspsimError, SpecError
 from graspsim.policy import BUILTIN_POLICIES, PolicyRef, load_policy, parse_policy_args
 from graspsim.robots import ROBOTS
+from graspsim.scene.lights import LIGHT_LEVELS
+from graspsim.sensors.camera import CAMERAS, MOUNTS
+from graspsim.sensors.perturb import PERTURBATIONS, parse_perturbation
 
 LAYOUTS = ("single",)
-LIGHTS = ("normal",)
 
 
 def _positive_int(text: str) -> int:
@@ -31,7 +33,19 @@ def _add_scene_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--robot", default="ec66", choices=sorted(ROBOTS), help="arm with the parallel gripper")
     p.add_argument("--objects", default="primitives", help="object set: a name in scenes/ or a .toml path")
     p.add_argument("--layout", default="single", choices=LAYOUTS)
-    p.add_argument("--light", default="normal", choices=LIGHTS)
+    p.add_argument("--light", default="normal", choices=list(LIGHT_LEVELS), help="normal, or flashlight-only A-D")
+    p.add_argument("--light-scale", type=float, default=1.0, help="multiplies the level's light (sweeps)")
+    p.add_argument("--camera", default="femto_w", choices=sorted(CAMERAS))
+    p.add_argument("--mount", default=None, choices=list(MOUNTS), help="default: the camera's usual mount")
+    p.add_argument(
+        "--perturb",
+        action="append",
+        default=[],
+        metavar="NAME[=VALUE]",
+        help=f"image interference after the sensor model (repeatable): {', '.join(PERTURBATIONS)}",
+    )
+    p.add_argument("--no-sensor-model", action="store_true", help="ideal colour: no gain, noise or quantisation")
+    p.add_argument("--depth-noise", default="on", choices=["on", "off"])
     p.add_argument("--grip-force", type=float, default=ExecutionConfig.grip_force_n, help="jaw force limit, N")
     p.add_argument("--lift-height", type=float, default=ScoringConfig.lift_height_m, help="success height, m")
     p.add_argument("--hold", type=float, default=ScoringConfig.hold_s, help="success hold time, s")
@@ -57,8 +71,19 @@ def _config(args: argparse.Namespace) -> AttemptConfig:
     for name, value in (("--grip-force", args.grip_force), ("--lift-height", args.lift_height), ("--hold", args.hold)):
         if not value > 0:
             raise SpecError("command line", name, value, "must be positive")
+    if not args.light_scale >= 0:
+        raise SpecError("command line", "--light-scale", args.light_scale, "must be non-negative")
     return AttemptConfig(
-        scene=SceneConfig(robot=args.robot, objects=args.objects, layout=args.layout, light=args.light),
+        scene=SceneConfig(
+            robot=args.robot, objects=args.objects, layout=args.layout, light=args.light, light_scale=args.light_scale
+        ),
+        sensor=SensorConfig(
+            camera=args.camera,
+            mount=args.mount,
+            sensor_model=not args.no_sensor_model,
+            depth_noise=args.depth_noise,
+            perturbations=tuple(parse_perturbation(p) for p in args.perturb),
+        ),
         execution=dataclasses.replace(ExecutionConfig(), grip_force_n=args.grip_force),
         scoring=dataclasses.replace(ScoringConfig(), lift_height_m=args.lift_height, hold_s=args.hold),
     )
@@ -114,6 +139,27 @@ def cmd_show(args: argparse.Namespace) -> int:
     record = render_strip(runner, args.seed, args.index, args.out)
     outcome = record["outcome"]
     print(f"{args.out}: attempt {args.index} of seed {args.seed}: {outcome['category']}")
+    return 0
+
+
+def cmd_render(args: argparse.Namespace) -> int:
+    from graspsim.report.sheet import render_light_sheet
+
+    levels = [lv.strip() for lv in args.lights.split(",") if lv.strip()]
+    for lv in levels:
+        if lv not in LIGHT_LEVELS:
+            raise SpecError("--lights", "level", lv, f"unknown light level; known: {', '.join(LIGHT_LEVELS)}")
+    config = _config(args)
+    perturbations = config.sensor.perturbations
+    config = dataclasses.replace(config, sensor=dataclasses.replace(config.sensor, perturbations=()))
+    stats = render_light_sheet(config, args.seed, args.index, levels, args.out, perturbations)
+    print(f"{'level':<8}{'mean':>8}{'noise':>8}{'gain':>7}{'depth valid':>13}")
+    for row in stats:
+        print(
+            f"{row['level']:<8}{row['mean_brightness']:>8.1f}{row['noise']:>8.2f}{row['gain']:>7.1f}"
+            f"{100 * row['depth_valid']:>12.1f}%"
+        )
+    print(f"wrote {Path(args.out) / 'sheet.png'}, rgb_<level>.png and depth_<level>.npy")
     return 0
 
 
@@ -210,6 +256,14 @@ def build_parser() -> argparse.ArgumentParser:
     show.add_argument("--index", type=int, default=0)
     show.add_argument("--out", required=True, help="PNG file to write")
     show.set_defaults(func=cmd_show)
+
+    render = sub.add_parser("render", help="render one scene under several light levels: a contact sheet")
+    _add_scene_args(render)
+    render.add_argument("--seed", type=int, default=0)
+    render.add_argument("--index", type=int, default=0)
+    render.add_argument("--lights", default="normal,A,B,C,D", help="comma-separated light levels")
+    render.add_argument("--out", required=True, help="directory for sheet.png and the raw frames")
+    render.set_defaults(func=cmd_render)
 
     pol = sub.add_parser("policies", help="list the built-in policies")
     pol.add_argument("--json", action="store_true")

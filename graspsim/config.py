@@ -53,14 +53,25 @@ class ExecutionConfig:
 
 @dataclass(frozen=True)
 class SceneConfig:
-    """What is built: robot, object set, camera and the settle time of the objects."""
+    """What is built: robot, object set, the light, and the settle time of the objects."""
 
     robot: str = "ec66"
     objects: str = "primitives"
     layout: str = "single"
-    camera: str = "femto_w"
-    light: str = "normal"
+    light: str = "normal"  # normal, or RLGD's flashlight-only levels A > B > C > D
+    light_scale: float = 1.0  # multiplies the level's light source, for continuous sweeps
     settle_s: float = 0.5  # objects fall the last millimetres and come to rest before the capture
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """The RGB-D camera and what happens between the renderer and the policy."""
+
+    camera: str = "femto_w"  # femto_w | d435i | kinect_v2
+    mount: str | None = None  # fixed | wrist; None: the camera's usual mount
+    sensor_model: bool = True  # low-light colour model: auto-gain, shot and read noise, 8-bit, gamma
+    depth_noise: str = "on"  # on | off (ideal depth)
+    perturbations: tuple[tuple[str, float], ...] = ()  # seed 000 sec. 4.4 interferences, applied in order
 
 
 @dataclass(frozen=True)
@@ -68,6 +79,7 @@ class AttemptConfig:
     """Everything one attempt needs besides the policy, the seed and the index."""
 
     scene: SceneConfig = field(default_factory=SceneConfig)
+    sensor: SensorConfig = field(default_factory=SensorConfig)
     execution: ExecutionConfig = field(default_factory=ExecutionConfig)
     scoring: ScoringConfig = field(default_factory=ScoringConfig)
 
@@ -76,8 +88,11 @@ class AttemptConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> AttemptConfig:
+        sensor = dict(data.get("sensor", {}))
+        sensor["perturbations"] = tuple(tuple(p) for p in sensor.get("perturbations", ()))
         return cls(
             scene=SceneConfig(**data.get("scene", {})),
+            sensor=SensorConfig(**sensor),
             execution=ExecutionConfig(**data.get("execution", {})),
             scoring=ScoringConfig(**data.get("scoring", {})),
         )

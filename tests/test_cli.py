@@ -95,3 +95,34 @@ def test_show_writes_a_strip(tmp_path):
     assert main(["show", "--robot", "ec66", "--seed", "0", "--index", "1", "--out", str(out)]) == 0
     image = cv2.imread(str(out))
     assert image is not None and image.shape[1] >= 5 * 400  # five frames side by side
+
+
+def test_run_takes_light_and_perturbations(tmp_path):
+    out = tmp_path / "dark"
+    args = [
+        "run",
+        "--policy",
+        "oracle",
+        "--attempts",
+        "1",
+        "--light",
+        "C",
+        "--perturb",
+        "gaussian_noise=0.05",
+        "--out",
+        str(out),
+        "--quiet",
+    ]
+    assert main(args) == 0
+    record = json.loads((out / "attempts.jsonl").read_text().splitlines()[0])
+    assert record["scenario"]["light"] == "C"
+    assert record["scenario"]["perturbations"] == [["gaussian_noise", 0.05]]
+    summary = json.loads((out / "summary.json").read_text())
+    assert list(summary["per_light"]) == ["C"]
+
+
+def test_render_command(tmp_path, capsys):
+    assert main(["render", "--robot", "ec66", "--seed", "0", "--lights", "normal,D", "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "sheet.png").exists() and (tmp_path / "depth_D.npy").exists()
+    assert main(["render", "--lights", "normal,Z", "--out", str(tmp_path)]) == 2
+    assert "Z" in capsys.readouterr().err

@@ -19,6 +19,7 @@ from graspsim.config import AttemptConfig
 from graspsim.control.ik import IKSolver, top_down_rotation
 from graspsim.grasp import GraspPose
 from graspsim.scene.scene import Scene
+from graspsim.scene.tabletop import WRIST_CAMERA_FROM_TCP, WRIST_OBSERVATION_CAMERA_POS
 
 PhaseHook = Callable[[str], None]
 PRE_CLOSE_PHASES = ("open", "pregrasp", "descend")
@@ -78,6 +79,7 @@ class Executor:
         self.cfg = config.execution
         self.scoring = config.scoring
         self.dt_ctrl = scene.model.opt.timestep * self.cfg.control_period_steps
+        self._observation_q: np.ndarray | None = None
 
     # ---- planning -----------------------------------------------------------------------------------
 
@@ -145,15 +147,7 @@ class Executor:
             trace.target_push_m = max(trace.target_push_m, push)
 
         def follow(path: np.ndarray, duration: float, monitor: Callable[[], None] | None) -> bool:
-            ticks = max(1, int(np.ceil(duration / self.dt_ctrl)))
-            seg = len(path) - 1
-            for k in range(1, ticks + 1):
-                p = float(_min_jerk(k / ticks)) * seg
-                i = min(int(p), seg - 1)
-                d.ctrl[h.arm_actuators] = path[i] + (p - i) * (path[i + 1] - path[i])
-                if not self._step(trace, monitor):
-                    return False
-            return self._hold(self.cfg.settle_s, trace, monitor)
+            return self._follow(path, duration, trace, monitor)
 
         # open: the jaws pre-shape to the predicted opening while the arm waits
         timer.start("open")
@@ -165,9 +159,7 @@ class Executor:
         timer.start("pregrasp")
         trace.phase_reached = "pregrasp"
         move = paths["pregrasp"]
-        span = float(np.max(np.abs(move[1] - move[0])))
-        duration = max(cfg.min_move_s, 1.875 * span / cfg.joint_speed_rad_s)  # min-jerk peak speed = 1.875x mean
-        if not follow(move, duration, monitor_pre_close):
+        if not follow(move, self.move_duration(move[0], move[1]), monitor_pre_close):
             return self._finish(trace, t0)
         if hook:
             hook("pre-grasp")
@@ -226,6 +218,41 @@ class Executor:
         if hook:
             hook("end of hold")
         return self._finish(trace, t0)
+
+    def _follow(self, path: np.ndarray, duration: float, trace: Trace, monitor: Callable[[], None] | None) -> bool:
+        """Drive the arm servos along joint waypoints on a minimum-jerk clock, then let them settle."""
+        d, h = self.scene.data, self.scene.handles
+        ticks = max(1, int(np.ceil(duration / self.dt_ctrl)))
+        seg = len(path) - 1
+        for k in range(1, ticks + 1):
+            p = float(_min_jerk(k / ticks)) * seg
+            i = min(int(p), seg - 1)
+            d.ctrl[h.arm_actuators] = path[i] + (p - i) * (path[i + 1] - path[i])
+            if not self._step(trace, monitor):
+                return False
+        return self._hold(self.cfg.settle_s, trace, monitor)
+
+    def move_duration(self, start: np.ndarray, goal: np.ndarray) -> float:
+        span = float(np.max(np.abs(goal - start)))
+        return max(self.cfg.min_move_s, 1.875 * span / self.cfg.joint_speed_rad_s)  # min-jerk peak = 1.875x mean
+
+    def observation_qpos(self) -> np.ndarray | None:
+        """Joint angles that put the wrist camera above the table centre looking down (computed once)."""
+        if self._observation_q is None:
+            R = top_down_rotation(0.0)
+            tcp = np.asarray(WRIST_OBSERVATION_CAMERA_POS) - R @ WRIST_CAMERA_FROM_TCP
+            result = self.ik.solve_robust(tcp, R, self.scene.home_qpos)
+            self._observation_q = result.qpos if result.converged else np.array([])
+        return self._observation_q if self._observation_q.size else None
+
+    def move_to_observation_pose(self) -> bool:
+        """Eye in hand: move the arm (in the physics) so the wrist camera can capture the table."""
+        goal = self.observation_qpos()
+        if goal is None:
+            return False
+        start = self.scene.data.qpos[self.scene.handles.arm_qpos_adr].copy()
+        trace = Trace()
+        return self._follow(np.array([start, goal]), self.move_duration(start, goal), trace, None)
 
     def _finish(self, trace: Trace, t0: float) -> Trace:
         trace.sim_time_s = float(self.scene.data.time - t0)

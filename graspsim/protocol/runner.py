@@ -8,6 +8,7 @@ outcomes do not depend on the number of workers or their order.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import multiprocessing
 import os
@@ -31,7 +32,8 @@ from graspsim.scene.scene import TABLE_Z, Scene
 from graspsim.scene.tabletop import TABLE_HALF_XY
 from graspsim.scoring import Outcome, judge
 from graspsim.sensors.camera import RGBDCamera
-from graspsim.sensors.observation import Light, Observation
+from graspsim.sensors.observation import Observation
+from graspsim.sensors.pipeline import SensorPipeline
 
 ATTEMPTS_FILE = "attempts.jsonl"
 SUMMARY_FILE = "summary.json"
@@ -40,6 +42,11 @@ RUN_FILE = "run.json"
 
 def attempt_rng(seed: int, index: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence([seed, index]))
+
+
+def sensor_rng(seed: int, index: int) -> np.random.Generator:
+    """The sensor-noise stream of attempt (seed, index): separate, so noise settings shift no other draw."""
+    return np.random.default_rng(np.random.SeedSequence([seed, index, 1]))
 
 
 def _policy_seed(rng: np.random.Generator) -> int:
@@ -52,13 +59,14 @@ class AttemptRunner:
     def __init__(self, config: AttemptConfig, policy_ref: PolicyRef) -> None:
         self.config = config
         self.scene = Scene(config)
-        self.camera = RGBDCamera(self.scene.model, "overhead", self.scene.camera_spec)
+        self.camera = RGBDCamera(self.scene.model, self.scene.camera_name, self.scene.camera_spec)
+        self.sensor = SensorPipeline(self.scene.camera_spec, config.sensor)
         self.ik = IKSolver(self.scene.robot, config.execution)
         self.executor = Executor(self.scene, self.ik, config)
         self.policy_ref = policy_ref
         self.policy = load_policy(policy_ref)
         self.needs = policy_needs(self.policy)
-        self.light = Light(config.scene.light, 1.0)
+        self.light = self.scene.light
         self._workspace_px: list[float] | None = None
 
     def workspace_px(self, obs: Observation) -> list[float]:
@@ -72,9 +80,13 @@ class AttemptRunner:
             self._workspace_px = [float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])]
         return self._workspace_px
 
-    def observe(self, rng: np.random.Generator) -> Observation:
+    def observe(self, rng: np.random.Generator, sensor_rng: np.random.Generator | None = None) -> Observation:
+        """Capture what the policy sees; sensor noise comes from its own stream of the attempt's seed."""
         scene = self.scene
-        obs = self.camera.capture(scene.data, self.light, {"rng_seed": _policy_seed(rng)})
+        ideal = self.camera.capture(scene.data, self.light, {"rng_seed": _policy_seed(rng)})
+        rgb, depth, gain = self.sensor.process(ideal.rgb, ideal.depth, ideal.K, sensor_rng or np.random.default_rng(0))
+        obs = dataclasses.replace(ideal, rgb=rgb, depth=depth)
+        obs.meta["gain"] = gain
         obs.meta["workspace_px"] = self.workspace_px(obs)
         if "ground_truth" in self.needs:
             obs.meta["ground_truth"] = {
@@ -95,8 +107,11 @@ class AttemptRunner:
             placed = self.scene.reset(rng, index)
             record["scenario"] = {
                 "robot": self.config.scene.robot,
-                "camera": self.config.scene.camera,
+                "camera": self.config.sensor.camera,
+                "mount": self.scene.mount,
                 "light": self.light.level,
+                "light_scale": self.light.scale,
+                "perturbations": [list(p) for p in self.config.sensor.perturbations],
                 "layout": self.config.scene.layout,
                 "objects": [placed.object_id],
                 "target": placed.object_id,
@@ -104,8 +119,12 @@ class AttemptRunner:
             }
             if hook:
                 hook("before")
+            if self.scene.mount == "wrist":
+                timer.start("observe_pose")
+                if not self.executor.move_to_observation_pose():
+                    raise RuntimeError("the arm could not reach the observation pose")
             timer.start("render")
-            obs = self.observe(rng)
+            obs = self.observe(rng, sensor_rng(seed, index))
             timer.start("policy")
             try:
                 raw = self.policy.predict(obs)
@@ -233,7 +252,7 @@ def run_protocol(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     run_file = out / RUN_FILE
-    identity = request.identity()
+    identity = json.loads(json.dumps(request.identity()))  # as it reads back from run.json (tuples -> lists)
     if run_file.exists():
         previous = json.loads(run_file.read_text())
         if previous != identity:

@@ -10,15 +10,20 @@ import numpy as np
 from graspsim.config import AttemptConfig
 from graspsim.robots import get_robot
 from graspsim.scene.layout import sample_single_pose
+from graspsim.scene.lights import LightRig
 from graspsim.scene.objects import ObjectSpec, load_object_set
 from graspsim.scene.tabletop import (
+    CAMERA_NAME,
+    FLASHLIGHT_NAME,
     RobotHandles,
     build_scene_mjcf,
     compile_mjcf,
+    compiled_name,
     object_name,
     park_position,
 )
 from graspsim.sensors.camera import get_camera
+from graspsim.sensors.observation import Light
 
 TABLE_Z = 0.0
 
@@ -39,10 +44,17 @@ class Scene:
     def __init__(self, config: AttemptConfig) -> None:
         self.config = config
         self.robot = get_robot(config.scene.robot)
-        self.camera_spec = get_camera(config.scene.camera)
+        self.camera_spec = get_camera(config.sensor.camera)
+        self.mount = config.sensor.mount or self.camera_spec.mount
         self.objects: tuple[ObjectSpec, ...] = load_object_set(config.scene.objects)
-        root = build_scene_mjcf(self.robot, self.objects, self.camera_spec, config.execution.grip_force_n)
+        root = build_scene_mjcf(
+            self.robot, self.objects, self.camera_spec, self.mount, config.execution.grip_force_n
+        )
         self.model = compile_mjcf(root)
+        self.camera_name = compiled_name(CAMERA_NAME, self.robot, self.mount)
+        self.lights = LightRig(self.model, compiled_name(FLASHLIGHT_NAME, self.robot, self.mount))
+        self.light = Light(config.scene.light, config.scene.light_scale)
+        self.lights.apply(self.light)
         self.data = mujoco.MjData(self.model)
         self.handles = RobotHandles.find(self.model, self.robot)
         m = self.model

@@ -21,7 +21,7 @@ from dm_control import mjcf
 from graspsim.robots import RobotSpec
 from graspsim.robots import gripper as gripper_names
 from graspsim.scene.objects import ObjectSpec
-from graspsim.sensors.camera import CameraSpec
+from graspsim.sensors.camera import MOUNTS, CameraSpec
 
 TIMESTEP_S = 0.002
 TABLE_HALF_XY = (0.30, 0.25)
@@ -35,6 +35,8 @@ SIDE_CAMERA_TARGET = (0.0, -0.10, 0.18)
 # object centres are placed inside this region: the table less a margin, all of it in reach and in view
 WORKSPACE_XY = ((-0.20, 0.20), (-0.15, 0.15))
 PARK_ORIGIN = (0.0, -6.0, -0.4)
+CAMERA_NAME = "rgbd"
+FLASHLIGHT_NAME = "flashlight"
 
 
 def _yaw_quat(yaw: float) -> list[float]:
@@ -63,13 +65,13 @@ def _configure(root: mjcf.RootElement, offscreen: tuple[int, int]) -> None:
     root.visual.get_children("global").offwidth = offscreen[0]
     root.visual.get_children("global").offheight = offscreen[1]
     root.visual.quality.shadowsize = 2048
-    root.visual.headlight.ambient = [0.25, 0.25, 0.25]
-    root.visual.headlight.diffuse = [0.35, 0.35, 0.35]
+    root.visual.headlight.ambient = [0.2, 0.2, 0.2]
+    root.visual.headlight.diffuse = [0.15, 0.15, 0.15]
     root.visual.headlight.specular = [0.05, 0.05, 0.05]
     root.visual.map.znear = 0.01
 
 
-def _add_world(root: mjcf.RootElement, camera: CameraSpec) -> None:
+def _add_world(root: mjcf.RootElement) -> None:
     assets = root.asset
     assets.add(
         "texture",
@@ -101,10 +103,7 @@ def _add_world(root: mjcf.RootElement, camera: CameraSpec) -> None:
         height=64,
         rgb1=[0.78, 0.66, 0.50],
         rgb2=[0.74, 0.62, 0.47],
-        mark="random",
-        random=0.05,
-        markrgb=[0.70, 0.58, 0.44],
-    )
+    )  # a plain laminate top: flat, so image noise on it is sensor noise
     assets.add("material", name="table_mat", texture="table_tex", texrepeat=[3, 3], specular=0.1)
     world = root.worldbody
     world.add("geom", name="floor", type="plane", size=[3, 3, 0.1], pos=[0, 0, -TABLE_HEIGHT_M], material="floor_mat")
@@ -158,7 +157,6 @@ def _add_world(root: mjcf.RootElement, camera: CameraSpec) -> None:
         specular=[0, 0, 0],
         castshadow=False,
     )
-    world.add("camera", name="overhead", pos=list(OVERHEAD_CAMERA_POS), quat=[1, 0, 0, 0], fovy=camera.fovy_deg)
     world.add(
         "camera",
         name="side",
@@ -192,20 +190,57 @@ def park_position(k: int) -> list[float]:
     return [PARK_ORIGIN[0] + 0.3 * k, PARK_ORIGIN[1], PARK_ORIGIN[2]]
 
 
-def _mount_robot(root: mjcf.RootElement, robot: RobotSpec, grip_force_n: float) -> None:
+def _mount_robot(root: mjcf.RootElement, robot: RobotSpec, grip_force_n: float) -> mjcf.RootElement:
     mount = root.worldbody.add("site", name="robot_mount", pos=list(ROBOT_BASE_POS), quat=_yaw_quat(ROBOT_BASE_YAW))
-    mount.attach(robot.build(grip_force_n))
+    model = robot.build(grip_force_n)
+    mount.attach(model)
+    return model
+
+
+# the flashlight: a hand torch's narrow beam with a soft edge; it is the only light at levels A to D
+_FLASHLIGHT = {"mode": "fixed", "cutoff": 40, "exponent": 6, "attenuation": [1.0, 0.0, 0.6],
+               "diffuse": [0.9, 0.88, 0.8], "specular": [0.2, 0.2, 0.2], "ambient": [0.01, 0.01, 0.01],
+               "castshadow": True}
+# wrist mount: on the side of the gripper housing, looking along the approach axis, 5 cm off it so the
+# fingers stay out of view; the flashlight beside it
+WRIST_CAMERA_POS = (0.0, -0.05, 0.075)
+GRIPPER_TCP_Z = 0.14  # the "tcp" site of assets/grippers/parallel/gripper.xml
+WRIST_CAMERA_FROM_TCP = np.array([WRIST_CAMERA_POS[0], WRIST_CAMERA_POS[1], WRIST_CAMERA_POS[2] - GRIPPER_TCP_Z])
+# where the eye-in-hand camera captures from: above the table centre, high enough to see the workspace
+WRIST_OBSERVATION_CAMERA_POS = (0.0, 0.0, 0.62)
+
+
+def _add_camera(root: mjcf.RootElement, robot_model: mjcf.RootElement, camera: CameraSpec, mount: str) -> None:
+    intrinsics = camera.mjcf_attributes()
+    if mount == "fixed":
+        root.worldbody.add("camera", name=CAMERA_NAME, pos=list(OVERHEAD_CAMERA_POS), quat=[1, 0, 0, 0], **intrinsics)
+        root.worldbody.add("light", name=FLASHLIGHT_NAME, type="spot", pos=[0.07, 0.0, OVERHEAD_CAMERA_POS[2]],
+                           dir=[-0.1, 0.0, -1.0], **_FLASHLIGHT)
+    elif mount == "wrist":
+        hand = robot_model.find("body", "parallel_gripper/gripper")
+        # MuJoCo cameras look down their -z: turned 180 deg about x, the camera looks along the gripper's +z
+        hand.add("camera", name=CAMERA_NAME, pos=list(WRIST_CAMERA_POS), quat=[0, 1, 0, 0], **intrinsics)
+        x, y, z = WRIST_CAMERA_POS
+        hand.add("light", name=FLASHLIGHT_NAME, type="spot", pos=[x + 0.03, y, z], dir=[0, 0, 1], **_FLASHLIGHT)
+    else:
+        raise ValueError(f"mount must be one of {MOUNTS}, got {mount!r}")
 
 
 def build_scene_mjcf(
-    robot: RobotSpec, objects: tuple[ObjectSpec, ...], camera: CameraSpec, grip_force_n: float
+    robot: RobotSpec, objects: tuple[ObjectSpec, ...], camera: CameraSpec, mount: str, grip_force_n: float
 ) -> mjcf.RootElement:
     root = mjcf.RootElement(model=f"graspsim_{robot.name}")
     _configure(root, (max(camera.width, 640), max(camera.height, 480)))
-    _add_world(root, camera)
-    _mount_robot(root, robot, grip_force_n)
+    _add_world(root)
+    robot_model = _mount_robot(root, robot, grip_force_n)
+    _add_camera(root, robot_model, camera, mount)
     _add_objects(root, objects)
     return root
+
+
+def compiled_name(name: str, robot: RobotSpec, mount: str) -> str:
+    """The name of the RGB-D camera or the flashlight in the compiled model (scoped when on the wrist)."""
+    return name if mount == "fixed" else f"{robot.gripper_prefix}{name}"
 
 
 def build_robot_only_mjcf(robot: RobotSpec, grip_force_n: float) -> mjcf.RootElement:

@@ -1,8 +1,13 @@
-"""Camera presets and RGB-D capture with mujoco.Renderer (headless through EGL)."""
+"""Camera presets, their MJCF intrinsics, and RGB-D capture with mujoco.Renderer (headless through EGL).
+
+A preset gives resolution and pinhole intrinsics (fx, fy, cx, cy in pixel-index coordinates, where pixel i
+covers [i - 0.5, i + 0.5]).  The MJCF camera is set from them with `resolution`, `focalpixel`,
+`principalpixel` and `sensorsize`, so the rendered image and the Observation's K agree exactly.  Colour is
+registered to depth: one K serves both images, as the aligned streams of these sensors do.
+"""
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import mujoco
@@ -10,42 +15,72 @@ import numpy as np
 
 from graspsim.sensors.observation import Light, Observation
 
+MOUNTS = ("fixed", "wrist")
+
 
 @dataclass(frozen=True)
 class CameraSpec:
-    """A pinhole camera: resolution, square-pixel focal length in pixels, working range."""
+    """A pinhole RGB-D camera: resolution, intrinsics, working range, depth-noise model, default mount."""
 
     name: str
     width: int
     height: int
-    focal_px: float
+    fx: float
+    fy: float
+    cx: float
+    cy: float
     min_depth_m: float
     max_depth_m: float
+    depth_model: str  # "tof" or "stereo": see sensors/depth_noise.py
+    mount: str  # default mount: "fixed" overhead or "wrist" (eye in hand)
     description: str = ""
-
-    @property
-    def fovy_deg(self) -> float:
-        """MuJoCo's vertical field of view for this focal length: f = (H / 2) / tan(fovy / 2)."""
-        return math.degrees(2.0 * math.atan(self.height / 2.0 / self.focal_px))
+    baseline_m: float = 0.0  # stereo baseline, for the stereo depth-noise model
 
     @property
     def K(self) -> np.ndarray:
-        """Intrinsics in pixel-index coordinates: MuJoCo puts the principal point at the image centre,
-        which is (W - 1) / 2 when pixel i covers [i - 0.5, i + 0.5]."""
-        return np.array(
-            [
-                [self.focal_px, 0.0, (self.width - 1) / 2.0],
-                [0.0, self.focal_px, (self.height - 1) / 2.0],
-                [0.0, 0.0, 1.0],
-            ]
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    def mjcf_attributes(self) -> dict[str, object]:
+        """MJCF camera attributes that reproduce K.
+
+        MuJoCo places the principal point at (W/2 - 0.5 - px, H/2 - 0.5 - py) in pixel-index coordinates for
+        principalpixel = (px, py) (checked by rendering, tests/test_sensors.py); sensorsize only sets the
+        physical pixel pitch (10 um here) and does not change the image.
+        """
+        return {
+            "resolution": [self.width, self.height],
+            "focalpixel": [self.fx, self.fy],
+            "principalpixel": [self.width / 2 - 0.5 - self.cx, self.height / 2 - 0.5 - self.cy],
+            "sensorsize": [self.width * 1e-5, self.height * 1e-5],
+        }
+
+    def resized(self, width: int, height: int) -> CameraSpec:
+        """The same lens at another resolution (intrinsics scaled), e.g. 224 x 224 for a network."""
+        sx, sy = width / self.width, height / self.height
+        return CameraSpec(
+            f"{self.name}@{width}x{height}", width, height, self.fx * sx, self.fy * sy,
+            (self.cx + 0.5) * sx - 0.5, (self.cy + 0.5) * sy - 0.5, self.min_depth_m, self.max_depth_m,
+            self.depth_model, self.mount, self.description, self.baseline_m,
         )
 
 
 CAMERAS: dict[str, CameraSpec] = {
-    # Orbbec Femto W-like: its depth sensor is the Azure Kinect / Femto Bolt ToF family, whose 640 x 576
-    # narrow mode has f about 504 px; colour is registered to depth, so one K serves both images.
-    # At 0.70 m above the table it sees 0.89 x 0.80 m, the whole 0.6 x 0.5 m table.
-    "femto_w": CameraSpec("femto_w", 640, 576, 504.0, 0.25, 2.5, "Orbbec Femto W-like RGB-D, depth-registered colour"),
+    c.name: c
+    for c in (
+        # Orbbec Femto W (seed 001), placed like the Cornell camera above the table.  Its ToF depth is the
+        # Azure Kinect / Femto Bolt family; in the 640 x 576 narrow mode that family's f is about 504 px
+        # [the Femto W's own calibration is unconfirmed].  At 0.70 m it sees 0.89 x 0.80 m of table.
+        CameraSpec("femto_w", 640, 576, 504.0, 504.0, 319.5, 287.5, 0.25, 2.5, "tof", "fixed",
+                   "Orbbec Femto W-like ToF RGB-D, overhead"),
+        # Intel RealSense D435i (seed 004), eye in hand.  Colour-aligned depth at 640 x 480: the colour
+        # camera's 69 x 42 deg field of view gives f = 240 / tan(21.25 deg) = 615 px; 50 mm stereo baseline.
+        CameraSpec("d435i", 640, 480, 615.0, 615.0, 319.5, 239.5, 0.2, 3.0, "stereo", "wrist",
+                   "Intel RealSense D435i-like active stereo RGB-D, on the wrist", baseline_m=0.05),
+        # Microsoft Kinect v2 (seed 003): the depth camera's libfreenect2 default intrinsics, 512 x 424,
+        # fx = fy = 365.5, cx 257, cy 210; colour registered to depth.
+        CameraSpec("kinect_v2", 512, 424, 365.5, 365.5, 257.0, 210.0, 0.5, 4.5, "tof", "fixed",
+                   "Microsoft Kinect v2-like ToF RGB-D, overhead"),
+    )
 }
 
 
@@ -66,7 +101,7 @@ def camera_pose_opencv(model: mujoco.MjModel, data: mujoco.MjData, camera_id: in
 
 
 class RGBDCamera:
-    """Renders aligned RGB and metric depth from one named MJCF camera."""
+    """Renders aligned RGB and metric depth from one named MJCF camera (ideal images: no sensor effects)."""
 
     def __init__(self, model: mujoco.MjModel, camera_name: str, spec: CameraSpec) -> None:
         self.model = model

@@ -1,0 +1,108 @@
+"""Contact sheets of one scene under several light levels (`graspsim render`)."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from graspsim.config import AttemptConfig
+from graspsim.policy import PolicyRef
+from graspsim.protocol.runner import AttemptRunner, attempt_rng, sensor_rng
+from graspsim.scene.tabletop import TABLE_HALF_XY
+from graspsim.sensors.observation import Light, Observation
+from graspsim.sensors.perturb import apply_perturbations
+
+TILE_W = 320
+
+
+def flat_table_patch(obs: Observation, target_xy: np.ndarray, half: int = 16) -> np.ndarray:
+    """A (2 half)^2 grey patch of bare table, at the table corner region farthest from the object."""
+    hx, hy = TABLE_HALF_XY
+    candidates = np.array([[sx * (hx - 0.08), sy * (hy - 0.08), 0.0] for sx in (-1, 1) for sy in (-1, 1)])
+    far = candidates[int(np.argmax(np.linalg.norm(candidates[:, :2] - target_xy[:2], axis=1)))]
+    u, v, _ = obs.project(far[None])[0]
+    u, v = int(round(u)), int(round(v))
+    grey = obs.rgb.astype(np.float64).mean(axis=2)
+    return grey[v - half : v + half, u - half : u + half]
+
+
+def patch_noise(patch: np.ndarray) -> float:
+    """Noise of a flat patch: the standard deviation of what a Gaussian blur (sigma 2) removes, so the
+    light's slow fall-off across the patch does not count as noise."""
+    smooth = cv2.GaussianBlur(patch, (0, 0), 2.0)
+    return float((patch - smooth)[4:-4, 4:-4].std())
+
+
+def depth_colour(depth: np.ndarray) -> np.ndarray:
+    valid = depth > 0
+    lo, hi = np.percentile(depth[valid], [1, 99]) if valid.any() else (0.0, 1.0)
+    scaled = np.clip((depth - lo) / max(hi - lo, 1e-6), 0, 1)
+    img = cv2.applyColorMap((255 - scaled * 255).astype(np.uint8), cv2.COLORMAP_TURBO)[..., ::-1].copy()
+    img[~valid] = 0
+    return img
+
+
+def _tile(img: np.ndarray, text: str) -> np.ndarray:
+    h, w = img.shape[:2]
+    tile = cv2.resize(img, (TILE_W, int(round(h * TILE_W / w))), interpolation=cv2.INTER_AREA)
+    tile = np.ascontiguousarray(tile)
+    for colour, thick in (((0, 0, 0), 3), ((255, 255, 255), 1)):
+        cv2.putText(tile, text, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.45, colour, thick, cv2.LINE_AA)
+    return tile
+
+
+def render_light_sheet(
+    config: AttemptConfig,
+    seed: int,
+    index: int,
+    levels: list[str],
+    out_dir: str | Path,
+    perturbations: tuple[tuple[str, float], ...] = (),
+) -> list[dict[str, Any]]:
+    """Render one scene under each level; write sheet.png, rgb_<level>.png and depth_<level>.npy."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    runner = AttemptRunner(config, PolicyRef("random"))
+    scene = runner.scene
+    scene.reset(attempt_rng(seed, index), index)
+    if scene.mount == "wrist" and not runner.executor.move_to_observation_pose():
+        raise RuntimeError("the arm could not reach the observation pose")
+    target = scene.target_com()
+    columns, stats = [], []
+    for level in levels:
+        light = Light(level, config.scene.light_scale)
+        scene.lights.apply(light)
+        runner.light = light
+        obs = runner.observe(attempt_rng(seed, index), sensor_rng(seed, index))
+        cv2.imwrite(str(out / f"rgb_{level}.png"), cv2.cvtColor(obs.rgb, cv2.COLOR_RGB2BGR))
+        np.save(out / f"depth_{level}.npy", obs.depth.astype(np.float32))
+        row = {
+            "level": level,
+            "mean_brightness": round(float(obs.rgb.mean()), 3),
+            "noise": round(patch_noise(flat_table_patch(obs, target)), 3),
+            "gain": round(float(obs.meta.get("gain", 1.0)), 3),
+            "depth_valid": round(float((obs.depth > 0).mean()), 4),
+        }
+        stats.append(row)
+        tiles = [
+            _tile(
+                obs.rgb, f"{level}: mean {row['mean_brightness']:.0f}  noise {row['noise']:.1f}  gain {row['gain']:.1f}"
+            ),
+            _tile(depth_colour(obs.depth), f"{level}: depth ({100 * row['depth_valid']:.0f} % valid)"),
+        ]
+        for name, value in perturbations:
+            rgb_p, depth_p = apply_perturbations(obs.rgb, obs.depth, ((name, value),), sensor_rng(seed, index))
+            tiles.append(_tile(rgb_p, f"{level}: {name}={value:g}"))
+        columns.append(np.concatenate(tiles, axis=0))
+    sheet = np.concatenate(columns, axis=1)
+    cv2.imwrite(str(out / "sheet.png"), cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR))
+    scene.lights.apply(scene.light)
+    return stats
+
+
+def with_light(config: AttemptConfig, level: str) -> AttemptConfig:
+    return dataclasses.replace(config, scene=dataclasses.replace(config.scene, light=level))

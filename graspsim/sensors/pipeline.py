@@ -1,0 +1,37 @@
+"""From ideal renders to what the policy sees: colour sensor model, depth noise, then interferences."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from graspsim.config import SensorConfig
+from graspsim.sensors.camera import CameraSpec
+from graspsim.sensors.depth_noise import DepthNoiseModel
+from graspsim.sensors.lowlight import ColourSensorModel
+from graspsim.sensors.perturb import apply_perturbations
+
+
+class SensorPipeline:
+    def __init__(self, camera: CameraSpec, config: SensorConfig) -> None:
+        if config.depth_noise not in ("on", "off"):
+            raise ValueError(f"depth_noise must be 'on' or 'off', got {config.depth_noise!r}")
+        self.colour = ColourSensorModel() if config.sensor_model else None
+        self.depth = (
+            DepthNoiseModel(camera.depth_model, camera.fx, camera.baseline_m or 0.05)
+            if config.depth_noise == "on"
+            else None
+        )
+        self.perturbations = config.perturbations
+
+    def process(
+        self, rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, rng: np.random.Generator
+    ) -> tuple[np.ndarray, np.ndarray, float]:
+        """(rgb uint8, depth float32 metres, colour gain); every random draw comes from rng."""
+        gain = 1.0
+        if self.colour is not None:
+            rgb, gain = self.colour.apply(rgb, rng)
+        if self.depth is not None:
+            depth = self.depth.apply(depth, K, rng)
+        if self.perturbations:
+            rgb, depth = apply_perturbations(rgb, depth, self.perturbations, rng)
+        return rgb, depth.astype(np.float32), gain

@@ -1,0 +1,155 @@
+"""Cameras, light levels, the low-light sensor model, depth noise and the interferences."""
+
+import dataclasses
+
+import mujoco
+import numpy as np
+import pytest
+
+from graspsim.config import AttemptConfig, SensorConfig
+from graspsim.errors import SpecError
+from graspsim.policy import PolicyRef
+from graspsim.protocol.runner import AttemptRunner, attempt_rng, sensor_rng
+from graspsim.report.sheet import render_light_sheet
+from graspsim.sensors.camera import CAMERAS
+from graspsim.sensors.depth_noise import DepthNoiseModel
+from graspsim.sensors.perturb import PERTURBATIONS, apply_perturbations, parse_perturbation
+
+
+@pytest.mark.parametrize("name", sorted(CAMERAS))
+def test_rendered_image_matches_K_within_a_pixel(name):
+    """Small spheres at known points land where K projects them (principal point off-centre included)."""
+    spec = CAMERAS[name]
+    attrs = spec.mjcf_attributes()
+    fmt = lambda v: " ".join(f"{x:.6g}" for x in v)  # noqa: E731
+    points = [(0.18, 0.12, 0.0), (-0.25, -0.15, 0.0), (0.05, -0.2, 0.1), (0.0, 0.0, 0.0)]
+    spheres = "".join(
+        f'<geom type="sphere" size="0.003" pos="{fmt(p)}" rgba="1 0 0 1" contype="0" conaffinity="0"/>' for p in points
+    )
+    xml = f"""<mujoco><visual><global offwidth="{spec.width}" offheight="{spec.height}"/></visual><worldbody>
+      <light pos="0 0 2" dir="0 0 -1" directional="true"/>
+      <camera name="c" pos="0 0 0.7" resolution="{fmt(attrs["resolution"])}" focalpixel="{fmt(attrs["focalpixel"])}"
+              principalpixel="{fmt(attrs["principalpixel"])}" sensorsize="{fmt(attrs["sensorsize"])}"/>
+      {spheres}</worldbody></mujoco>"""
+    model = mujoco.MjModel.from_xml_string(xml)
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    with mujoco.Renderer(model, spec.height, spec.width) as renderer:
+        renderer.enable_segmentation_rendering()
+        renderer.update_scene(data, camera="c")
+        seg = renderer.render()[..., 0]
+    K = spec.K
+    for gid, (x, y, z) in enumerate(points):
+        # OpenCV camera frame of a camera at height 0.7 looking down with image up = world +y
+        X, Y, Z = x, -y, 0.7 - z
+        u, v = K[0, 0] * X / Z + K[0, 2], K[1, 1] * Y / Z + K[1, 2]
+        rows, cols = np.nonzero(seg == gid)
+        assert len(rows) > 3
+        assert abs(cols.mean() - u) < 1.0 and abs(rows.mean() - v) < 1.0, (name, gid, cols.mean(), u, rows.mean(), v)
+
+
+@pytest.fixture(scope="module")
+def light_stats(tmp_path_factory):
+    return render_light_sheet(AttemptConfig(), 0, 0, ["normal", "A", "B", "C", "D"], tmp_path_factory.mktemp("sheet"))
+
+
+def test_brightness_falls_and_noise_rises_with_the_light(light_stats):
+    brightness = [row["mean_brightness"] for row in light_stats]
+    noise = [row["noise"] for row in light_stats]
+    assert all(a > b for a, b in zip(brightness, brightness[1:], strict=False)), brightness
+    assert all(a < b for a, b in zip(noise, noise[1:], strict=False)), noise
+    # active depth does not degrade with the light
+    valid = [row["depth_valid"] for row in light_stats]
+    assert max(valid) - min(valid) < 0.01
+
+
+def test_sheet_files_are_written(light_stats, tmp_path_factory):
+    out = tmp_path_factory.mktemp("sheet2")
+    render_light_sheet(AttemptConfig(), 1, 0, ["normal", "C"], out)
+    assert (out / "sheet.png").exists() and (out / "rgb_C.png").exists()
+    depth = np.load(out / "depth_C.npy")
+    assert depth.dtype == np.float32 and depth.ndim == 2 and 0.5 < np.median(depth[depth > 0]) < 1.5
+
+
+def test_same_seed_gives_bit_identical_images(ec66_runner):
+    def capture(seed):
+        ec66_runner.scene.reset(attempt_rng(seed, 2), 2)
+        return ec66_runner.observe(attempt_rng(seed, 2), sensor_rng(seed, 2))
+
+    a, b, c = capture(7), capture(7), capture(8)
+    assert np.array_equal(a.rgb, b.rgb) and np.array_equal(a.depth, b.depth)
+    assert not np.array_equal(a.rgb, c.rgb)
+
+
+def test_depth_noise_models():
+    tof = DepthNoiseModel("tof", 504.0)
+    assert tof.sigma(np.array(0.4)) == pytest.approx(0.0012)
+    assert tof.sigma(np.array(1.4)) == pytest.approx(0.0012 + 0.0019)
+    stereo = DepthNoiseModel("stereo", 400.0, baseline_m=0.05)
+    assert stereo.sigma(np.array(1.0)) == pytest.approx(1.0 * 0.08 / (400 * 0.05))
+    rng = np.random.default_rng(0)
+    K = np.array([[400.0, 0, 49.5], [0, 400.0, 49.5], [0, 0, 1]])
+    flat = np.full((100, 100), 0.8, np.float32)
+    flat[40:60, 40:60] = 0.7  # a box: its edges are discontinuities
+    noisy = tof.apply(flat, K, rng)
+    assert (noisy[40, 40:60] == 0).any()  # readings lost at the jump
+    inner = noisy[5:35, 5:35]
+    assert 0.5 * tof.sigma(np.array(0.8)) < inner[inner > 0].std() < 2.0 * tof.sigma(np.array(0.8))
+
+
+def test_depth_noise_off_gives_ideal_depth():
+    config = dataclasses.replace(AttemptConfig(), sensor=SensorConfig(depth_noise="off", sensor_model=False))
+    runner = AttemptRunner(config, PolicyRef("random"))
+    runner.scene.reset(attempt_rng(0, 0), 0)
+    obs = runner.observe(attempt_rng(0, 0), sensor_rng(0, 0))
+    assert np.array_equal(obs.depth, runner.camera.render_depth(runner.scene.data))
+    assert np.array_equal(obs.rgb, runner.camera.render_rgb(runner.scene.data))
+
+
+@pytest.mark.parametrize("name", sorted(PERTURBATIONS))
+def test_each_interference_changes_the_images(name):
+    rng = np.random.default_rng(0)
+    rgb = rng.integers(0, 200, (60, 80, 3)).astype(np.uint8)
+    depth = rng.uniform(0.6, 0.8, (60, 80)).astype(np.float32)
+    n, v = parse_perturbation(name)
+    out_rgb, out_depth = apply_perturbations(rgb, depth, ((n, v),), np.random.default_rng(1))
+    assert out_rgb.shape == rgb.shape and out_rgb.dtype == np.uint8
+    assert out_depth.shape == depth.shape
+    assert not np.array_equal(out_rgb, rgb)
+    if name == "brightness":
+        assert out_rgb.mean() == pytest.approx(min(255, 1.2 * rgb.mean()), rel=0.02)
+
+
+def test_perturbation_errors_name_field_and_value():
+    with pytest.raises(SpecError, match="nonsense"):
+        parse_perturbation("nonsense")
+    with pytest.raises(SpecError, match="salt_pepper.*7"):
+        parse_perturbation("salt_pepper=7")
+
+
+def test_dark_levels_use_only_the_flashlight(ec66_runner):
+    from graspsim.sensors.observation import Light
+
+    scene = ec66_runner.scene
+    m = scene.model
+    scene.lights.apply(Light("C", 1.0))
+    active = {m.light(i).name: bool(m.light_active[i]) for i in range(m.nlight)}
+    assert active == {"key": False, "fill": False, "flashlight": True}
+    assert np.allclose(m.vis.headlight.ambient, 0) and np.allclose(m.vis.headlight.diffuse, 0)
+    scene.lights.apply(scene.light)
+    assert bool(m.light_active[m.light("key").id])
+
+
+def test_wrist_camera_attempt():
+    """Eye in hand (D435i): the arm moves to its observation pose in the physics, captures, then grasps."""
+    config = dataclasses.replace(AttemptConfig(), sensor=SensorConfig(camera="d435i"))
+    runner = AttemptRunner(config, PolicyRef("oracle"))
+    assert runner.scene.mount == "wrist"
+    record = runner.run(0, 1)
+    assert record["outcome"]["category"] == "success", record["outcome"]
+    assert "observe_pose" in record["timings"]
+    runner.scene.reset(attempt_rng(0, 1), 1)
+    assert runner.executor.move_to_observation_pose()
+    obs = runner.observe(attempt_rng(0, 1))
+    assert abs(obs.T_world_cam[2, 3] - 0.62) < 0.01  # camera at the observation height
+    assert obs.T_world_cam[2, 2] < -0.99  # looking straight down
