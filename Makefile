@@ -24,7 +24,7 @@ run: $(STAMP)
 	$(BIN)/graspsim run --policy oracle --robot ec66 --objects primitives --attempts 200 --seed 0 --workers 2 --out runs/default
 
 test: $(STAMP)
-	$(BIN)/ruff check graspsim policies tests
+	$(BIN)/ruff check graspsim policies tests experiments
 	$(BIN)/python -m pytest -q
 
 clean:

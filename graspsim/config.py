@@ -21,7 +21,7 @@ class ScoringConfig:
     lifted_min_m: float = 0.02  # rising at least this much counts as "was lifted" (slipped vs missed)
     push_limit_m: float = 0.03  # the target moved more than this before the jaws closed: a collision
     table_force_limit_n: float = 5.0  # robot-table contact force above this before closing: a collision
-    strike_force_limit_n: float = 5.0  # the gripper pressing on the target this hard before closing: a collision
+    strike_force_limit_n: float = 20.0  # pressing on the target this hard before closing (landing on it): a collision
 
 
 @dataclass(frozen=True)

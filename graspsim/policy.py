@@ -238,9 +238,5 @@ def load_policy(ref: PolicyRef) -> Policy:
     return policy
 
 
-def policy_name(policy: object, ref: PolicyRef) -> str:
-    return str(getattr(policy, "name", ref.spec))
-
-
 def policy_needs(policy: object) -> frozenset[str]:
     return frozenset(getattr(policy, "needs", ()) or ())

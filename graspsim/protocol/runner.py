@@ -27,7 +27,7 @@ from graspsim.control.execute import Executor, PhaseHook, PhaseTimer
 from graspsim.control.ik import IKSolver
 from graspsim.errors import InvalidPredictionError, SpecError
 from graspsim.grasp import coerce_prediction, to_world
-from graspsim.policy import PolicyRef, load_policy, policy_name, policy_needs
+from graspsim.policy import PolicyRef, load_policy, policy_needs
 from graspsim.scene.scene import TABLE_Z, Scene
 from graspsim.scene.tabletop import TABLE_HALF_XY
 from graspsim.scoring import Outcome, judge
@@ -287,6 +287,7 @@ def run_protocol(
             for i in pending:
                 keep(runner.run(request.seed, i))
         elif pending:
+            load_policy(request.policy)  # a policy that cannot load fails here, not in every worker
             threads = max(1, (os.cpu_count() or 1) // workers)
             ctx = multiprocessing.get_context("spawn")
             with ProcessPoolExecutor(
@@ -316,4 +317,4 @@ def run_protocol(
     return summary
 
 
-__all__ = ["AttemptRunner", "RunRequest", "attempt_rng", "policy_name", "read_journal", "run_protocol"]
+__all__ = ["AttemptRunner", "RunRequest", "attempt_rng", "read_journal", "run_protocol", "sensor_rng"]

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 from typing import Any
 
@@ -103,6 +102,3 @@ def render_light_sheet(
     scene.lights.apply(scene.light)
     return stats
 
-
-def with_light(config: AttemptConfig, level: str) -> AttemptConfig:
-    return dataclasses.replace(config, scene=dataclasses.replace(config.scene, light=level))
