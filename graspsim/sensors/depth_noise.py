@@ -43,27 +43,36 @@ class DepthNoiseModel:
         return np.where(disparity > 0, step / np.maximum(disparity, 1e-9), 0.0)
 
     def apply(self, depth: np.ndarray, K: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        z = depth.astype(np.float64)
+        z = depth.astype(np.float32)
         valid = z > 0
-        noisy = z + rng.normal(0.0, 1.0, size=z.shape) * self.sigma(z)
+        noisy = z + rng.standard_normal(size=z.shape, dtype=np.float32) * self.sigma(z).astype(np.float32)
         # discontinuities: any 4-neighbour far away in depth
-        pad = np.pad(z, 1, mode="edge")
-        jump = np.zeros_like(z, dtype=bool)
-        for dv, du in ((0, 1), (2, 1), (1, 0), (1, 2)):
-            neighbour = pad[dv : dv + z.shape[0], du : du + z.shape[1]]
-            jump |= np.abs(neighbour - z) > self.edge_jump_m
-        drop = jump & (rng.random(z.shape) < self.edge_dropout)
-        # grazing angles: normal from the back-projected point cloud's gradients
-        h, w = z.shape
-        u, v = np.meshgrid(np.arange(w), np.arange(h))
-        pts = np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], axis=-1)
-        du_vec = np.gradient(pts, axis=1)
-        dv_vec = np.gradient(pts, axis=0)
-        normal = np.cross(du_vec, dv_vec)
-        norm = np.linalg.norm(normal, axis=-1)
-        ray = pts / np.maximum(np.linalg.norm(pts, axis=-1, keepdims=True), 1e-9)
-        cos_incidence = np.abs(np.sum(normal * ray, axis=-1)) / np.maximum(norm, 1e-12)
-        grazing = (norm > 0) & (cos_incidence < np.cos(np.radians(self.grazing_deg))) & ~jump
+        jump = np.zeros(z.shape, dtype=bool)
+        horizontal = np.abs(np.diff(z, axis=1)) > self.edge_jump_m
+        vertical = np.abs(np.diff(z, axis=0)) > self.edge_jump_m
+        jump[:, 1:] |= horizontal
+        jump[:, :-1] |= horizontal
+        jump[1:, :] |= vertical
+        jump[:-1, :] |= vertical
+        drop = jump & (rng.random(z.shape, dtype=np.float32) < self.edge_dropout)
+        grazing = self._grazing(z, K) & ~jump
         out = self.quantise(noisy)
         out[~valid | drop | grazing] = 0.0
         return out.astype(np.float32)
+
+    def _grazing(self, z: np.ndarray, K: np.ndarray) -> np.ndarray:
+        """Pixels whose surface is turned more than grazing_deg away from the viewing ray.
+
+        The surface normal is the cross product of the back-projected point cloud's image-space gradients."""
+        h, w = z.shape
+        xn = ((np.arange(w, dtype=np.float32) - K[0, 2]) / K[0, 0])[None, :]  # x / z per column
+        yn = ((np.arange(h, dtype=np.float32) - K[1, 2]) / K[1, 1])[:, None]  # y / z per row
+        x, y = xn * z, yn * z
+        xu, yu, zu = np.gradient(x, axis=1), np.gradient(y, axis=1), np.gradient(z, axis=1)
+        xv, yv, zv = np.gradient(x, axis=0), np.gradient(y, axis=0), np.gradient(z, axis=0)
+        nx, ny, nz = yu * zv - zu * yv, zu * xv - xu * zv, xu * yv - yu * xv
+        # the ray through a pixel is (xn, yn, 1): cos of incidence = |n . ray| / (|n| |ray|)
+        dot = np.abs(nx * xn + ny * yn + nz)
+        norms = np.sqrt((nx * nx + ny * ny + nz * nz) * (xn * xn + yn * yn + 1.0))
+        cos_limit = np.float32(np.cos(np.radians(self.grazing_deg)))
+        return (norms > 0) & (dot < cos_limit * norms)

@@ -15,6 +15,14 @@ from dataclasses import dataclass
 import numpy as np
 
 GAMMA = 2.2
+_LINEARISE = (np.arange(256) / 255.0) ** GAMMA
+_ENCODE_STEPS = 1 << 16
+POISSON_BELOW_E = 50.0
+
+
+def _encode_table(bits: int) -> np.ndarray:
+    levels = 2**bits - 1
+    return np.round((np.arange(_ENCODE_STEPS) / (_ENCODE_STEPS - 1)) ** (1.0 / GAMMA) * levels).astype(np.uint8)
 
 
 @dataclass(frozen=True)
@@ -31,11 +39,18 @@ class ColourSensorModel:
 
     def apply(self, rgb: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, float]:
         """A noisy 8-bit frame and the gain used."""
-        linear = (rgb.astype(np.float64) / 255.0) ** GAMMA
+        linear = _LINEARISE[rgb]  # a table lookup: (v / 255) ** 2.2 for the 256 input levels
         gain = self.gain_for(linear)
-        electrons = rng.poisson(linear * self.full_well_e).astype(np.float64)
-        electrons += rng.normal(0.0, self.read_noise_e, size=electrons.shape)
-        exposed = np.clip(electrons * gain / self.full_well_e, 0.0, 1.0)
-        levels = 2**self.bits - 1
-        encoded = np.round(exposed ** (1.0 / GAMMA) * levels)
-        return encoded.astype(np.uint8), gain
+        expected = (linear * self.full_well_e).astype(np.float32)
+        # shot noise: Poisson where few electrons arrive (the dark pixels, where its shape matters); above
+        # POISSON_BELOW_E its normal approximation, which is indistinguishable there and much faster
+        noise = rng.standard_normal(size=expected.shape, dtype=np.float32)
+        electrons = expected + np.sqrt(expected) * noise
+        few = expected < POISSON_BELOW_E
+        if few.any():
+            electrons[few] = rng.poisson(expected[few])
+        electrons += rng.standard_normal(size=electrons.shape, dtype=np.float32) * np.float32(self.read_noise_e)
+        exposed = np.clip(electrons * np.float32(gain / self.full_well_e), 0.0, 1.0)
+        # gamma-encode and quantise through a fine table: exact to well below one output level
+        index = (exposed * (_ENCODE_STEPS - 1) + 0.5).astype(np.int32)
+        return _encode_table(self.bits)[index], gain
