@@ -19,7 +19,7 @@ from graspsim.scene.lights import LIGHT_LEVELS
 from graspsim.sensors.camera import CAMERAS, MOUNTS
 from graspsim.sensors.perturb import PERTURBATIONS, parse_perturbation
 
-LAYOUTS = ("single",)
+LAYOUTS = ("single", "clutter")
 
 
 def _positive_int(text: str) -> int:
@@ -33,6 +33,10 @@ def _add_scene_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--robot", default="ec66", choices=sorted(ROBOTS), help="arm with the parallel gripper")
     p.add_argument("--objects", default="primitives", help="object set: a name in scenes/ or a .toml path")
     p.add_argument("--layout", default="single", choices=LAYOUTS)
+    p.add_argument("--clutter-count", type=int, default=SceneConfig.clutter_count, help="objects in a clutter pile")
+    p.add_argument(
+        "--target", default=SceneConfig.target_rule, help="clutter target: nearest_centre, topmost, class:FAMILY"
+    )
     p.add_argument("--light", default="normal", choices=list(LIGHT_LEVELS), help="normal, or flashlight-only A-D")
     p.add_argument("--light-scale", type=float, default=1.0, help="multiplies the level's light (sweeps)")
     p.add_argument("--camera", default="femto_w", choices=sorted(CAMERAS))
@@ -75,7 +79,13 @@ def _config(args: argparse.Namespace) -> AttemptConfig:
         raise SpecError("command line", "--light-scale", args.light_scale, "must be non-negative")
     return AttemptConfig(
         scene=SceneConfig(
-            robot=args.robot, objects=args.objects, layout=args.layout, light=args.light, light_scale=args.light_scale
+            robot=args.robot,
+            objects=args.objects,
+            layout=args.layout,
+            light=args.light,
+            light_scale=args.light_scale,
+            clutter_count=args.clutter_count,
+            target_rule=args.target,
         ),
         sensor=SensorConfig(
             camera=args.camera,
@@ -160,6 +170,38 @@ def cmd_render(args: argparse.Namespace) -> int:
             f"{100 * row['depth_valid']:>12.1f}%"
         )
     print(f"wrote {Path(args.out) / 'sheet.png'}, rgb_<level>.png and depth_<level>.npy")
+    return 0
+
+
+def cmd_objects(args: argparse.Namespace) -> int:
+    from graspsim.scene.objects import available_sets, load_object_set
+
+    names = [args.set] if args.set else available_sets()
+    rows = []
+    for name in names:
+        objects = load_object_set(name)
+        rows += [{"set": name, **o.describe()} for o in objects]
+        if args.sheet:
+            from graspsim.report.objects_sheet import render_objects_sheet
+
+            render_objects_sheet(objects, args.sheet, f"object set {name}: {len(objects)} objects")
+    if args.json:
+        print(
+            json.dumps(
+                [{k: r[k] for k in ("id", "family", "size", "graspable", "set", "category", "mass_kg")} for r in rows],
+                indent=2,
+            )
+        )
+        return 0
+    print(f"{'set':<12}{'id':<32}{'family':<14}{'size mm':<18}{'mass g':>8}  graspable")
+    for r in rows:
+        size = "x".join(f"{1000 * s:.0f}" for s in r["size"])
+        print(
+            f"{r['set']:<12}{r['id']:<32}{r['family']:<14}{size:<18}{1000 * r['mass_kg']:>8.0f}  "
+            f"{'yes' if r['graspable'] else 'no'}"
+        )
+    if args.sheet:
+        print(f"wrote {args.sheet}")
     return 0
 
 
@@ -264,6 +306,12 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("--lights", default="normal,A,B,C,D", help="comma-separated light levels")
     render.add_argument("--out", required=True, help="directory for sheet.png and the raw frames")
     render.set_defaults(func=cmd_render)
+
+    objs = sub.add_parser("objects", help="list the objects of a set (or of every set); --sheet draws them")
+    objs.add_argument("--set", default=None, help="object set name or .toml path (default: every shipped set)")
+    objs.add_argument("--json", action="store_true")
+    objs.add_argument("--sheet", default=None, metavar="FILE.png", help="write a contact sheet of the set")
+    objs.set_defaults(func=cmd_objects)
 
     pol = sub.add_parser("policies", help="list the built-in policies")
     pol.add_argument("--json", action="store_true")

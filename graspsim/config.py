@@ -32,6 +32,8 @@ class ExecutionConfig:
     approach_height_m: float = 0.10  # the pre-grasp waypoint sits this far above the grasp
     grasp_depth_m: float = 0.02  # the TCP goes this far below the top surface seen under the grasp
     fingertip_clearance_m: float = 0.024  # lowest TCP height above the table (fingertips 20 mm below)
+    palm_above_tcp_m: float = 0.04  # the palm's underside over the TCP (assets/grippers/parallel/gripper.xml)
+    palm_clearance_m: float = 0.008  # the palm stays this far above the highest surface under the jaws
     lift_m: float = 0.15  # how far the TCP rises after closing (more than lift_height_m)
     opening_margin_m: float = 0.01  # jaws open this much wider than the predicted opening
     min_opening_m: float = 0.01
@@ -61,6 +63,9 @@ class SceneConfig:
     light: str = "normal"  # normal, or RLGD's flashlight-only levels A > B > C > D
     light_scale: float = 1.0  # multiplies the level's light source, for continuous sweeps
     settle_s: float = 0.5  # objects fall the last millimetres and come to rest before the capture
+    clutter_count: int = 6  # objects dropped by the clutter layout
+    clutter_settle_s: float = 1.5  # a dropped pile needs longer to come to rest
+    target_rule: str = "nearest_centre"  # clutter target: nearest_centre | topmost | class:FAMILY
 
 
 @dataclass(frozen=True)

@@ -18,6 +18,7 @@ from graspsim.errors import InvalidPredictionError
 from graspsim.sensors.observation import Observation
 
 MAX_WIDTH_PX = 1000.0  # a width beyond this is absurd for any image graspsim renders
+JAW_WIDTH_M = 0.022  # the fingers' extent across the closing direction (assets/grippers/parallel)
 _DEPTH_WINDOW_PX = 3  # half size of the window whose median depth is taken under the centre
 
 
@@ -100,6 +101,35 @@ def robust_depth(depth: np.ndarray, u: float, v: float, half: int = _DEPTH_WINDO
     return float(np.median(valid)) if valid.size else float("nan")
 
 
+def highest_surface_under(obs: Observation, pred: GraspPrediction, depth_at_centre: float) -> float:
+    """World height of the highest surface inside the grasp rectangle (the jaws' swept area), robustly:
+    the 2nd percentile of depth, so a few noisy pixels do not count."""
+    h_px = JAW_WIDTH_M * obs.K[0, 0] / depth_at_centre
+    c, s = math.cos(pred.angle), math.sin(pred.angle)
+    half_w, half_h = 0.5 * pred.width, 0.5 * h_px
+    corners = np.array(
+        [
+            [pred.u + a * c * half_w - b * s * half_h, pred.v + a * s * half_w + b * c * half_h]
+            for a in (-1, 1)
+            for b in (-1, 1)
+        ]
+    )
+    u0, v0 = np.floor(corners.min(axis=0)).astype(int)
+    u1, v1 = np.ceil(corners.max(axis=0)).astype(int)
+    u0, v0 = max(u0, 0), max(v0, 0)
+    u1, v1 = min(u1, obs.width - 1), min(v1, obs.height - 1)
+    vv, uu = np.mgrid[v0 : v1 + 1, u0 : u1 + 1]
+    along = (uu - pred.u) * c + (vv - pred.v) * s
+    across = -(uu - pred.u) * s + (vv - pred.v) * c
+    inside = (np.abs(along) <= half_w) & (np.abs(across) <= half_h)
+    window = obs.depth[v0 : v1 + 1, u0 : u1 + 1][inside]
+    valid = window[window > 0]
+    if valid.size == 0:
+        return -math.inf
+    nearest = float(np.percentile(valid, 2))
+    return float(obs.back_project(pred.u, pred.v, nearest)[2])
+
+
 def to_world(pred: GraspPrediction, obs: Observation, config: ExecutionConfig, table_z: float) -> GraspPose:
     """Back-project a prediction into a vertical grasp pose (raises InvalidPredictionError)."""
     validate_prediction(pred, obs)
@@ -115,7 +145,14 @@ def to_world(pred: GraspPrediction, obs: Observation, config: ExecutionConfig, t
     opening = float(np.linalg.norm(axis))
     yaw = wrap_angle(math.atan2(axis[1], axis[0]))
     surface_z = float(centre[2])
-    tcp_z = max(surface_z - config.grasp_depth_m, table_z + config.fingertip_clearance_m)
+    # the palm sits palm_above_tcp_m over the TCP: the highest surface under the closing jaws (a mug's rim
+    # around its low inside) caps how deep the TCP may go, or the palm lands on it
+    top_z = highest_surface_under(obs, pred, d)
+    tcp_z = max(
+        surface_z - config.grasp_depth_m,
+        top_z - config.palm_above_tcp_m + config.palm_clearance_m,
+        table_z + config.fingertip_clearance_m,
+    )
     return GraspPose(
         position=(float(centre[0]), float(centre[1]), tcp_z),
         yaw=yaw,

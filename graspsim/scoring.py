@@ -55,6 +55,7 @@ def _measurements(trace: Trace) -> dict[str, Any]:
         "sim_time_s": r(trace.sim_time_s),
         "ik_failure": trace.ik_failure,
         "unstable": trace.unstable,
+        "lifted_others": list(trace.lifted_others),
     }
 
 
@@ -71,6 +72,8 @@ def judge(trace: Trace, rules: ScoringConfig) -> Outcome:
     held = trace.hold_samples > 0 and trace.hold_ok_samples == trace.hold_samples
     if held and trace.final_rise_m >= rules.lift_height_m:
         return Outcome(True, "success", meas)
+    if trace.lifted_others:
+        return Outcome(False, "wrong_object", meas)
     if trace.max_rise_m >= rules.lifted_min_m or any(trace.close_contacts):
         return Outcome(False, "slipped", meas)
     return Outcome(False, "missed", meas)

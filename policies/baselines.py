@@ -7,12 +7,25 @@ import math
 import numpy as np
 
 from graspsim import GraspPrediction, Observation
+from graspsim.grasp import robust_depth
 
 
 def _image_grasp(
     obs: Observation, centre: np.ndarray, direction: np.ndarray, opening_m: float, z: float, quality: float = 1.0
 ) -> GraspPrediction:
-    """A world grasp (centre xy, closing direction, opening, surface height) as an image rectangle."""
+    """A world grasp (centre xy, closing direction, opening) as an image rectangle whose centre pixel sees
+    the surface straight above the centre xy.
+
+    The camera's ray through a pixel meets the first surface it hits (a mug's inside bottom, not its rim), so
+    the pixel is found by fixed-point iteration on the height of that surface, starting from z."""
+    for _ in range(4):
+        u, v, _ = obs.project(np.array([[centre[0], centre[1], z]]))[0]
+        if not (0 <= u <= obs.width - 1 and 0 <= v <= obs.height - 1):
+            break
+        d = robust_depth(obs.depth, u, v)
+        if not math.isfinite(d):
+            break
+        z = float(obs.back_project(u, v, d)[2])
     c = np.array([centre[0], centre[1], z])
     half = 0.5 * opening_m * np.array([direction[0], direction[1], 0.0])
     pts = obs.project(np.stack([c, c + half, c - half]))

@@ -35,15 +35,21 @@ def test_unloadable_policy_fails_before_any_attempt(capsys, tmp_path):
 @pytest.mark.parametrize(
     "body, field, value",
     [
+        ('[[objects]]\nid = "a"\nfamily = "box"\nparams = { x = 0.02, y = -0.01, z = 0.02 }\n', "params.y", "-0.01"),
+        ('[[objects]]\nid = "a"\nfamily = "cone"\nparams = { r = 0.02 }\n', "family", "cone"),
         (
-            '[[objects]]\nid = "a"\nfamily = "box"\nsize = [0.02, -0.01, 0.02]\ndensity = 500\n',
-            "objects.0.size",
-            "-0.01",
-        ),
-        ('[[objects]]\nid = "a"\nfamily = "cone"\nsize = [0.02]\ndensity = 500\n', "objects.0.family", "cone"),
-        (
-            '[[objects]]\nid = "a"\nfamily = "box"\nsize = [0.02, 0.02, 0.02]\ndensity = 500\ncolour = 1\n',
+            '[[objects]]\nid = "a"\nfamily = "box"\nparams = { x = 0.02, y = 0.02, z = 0.02 }\ncolour = 1\n',
             "objects.0.colour",
+            "1",
+        ),
+        (
+            '[[objects]]\nid = "a"\nfamily = "box"\nparams = { x = 0.02, y = 0.02, z = 0.02 }\ndensity = [900, 300]\n',
+            "objects.0.density",
+            "900",
+        ),
+        (
+            '[[objects]]\nid = "a"\nfamily = "mug"\nparams = { radius = 0.04, height = 0.09, wall = 0.005, h = 1 }\n',
+            "params.h",
             "1",
         ),
     ],

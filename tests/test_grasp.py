@@ -27,7 +27,7 @@ def test_projection_matches_rendered_depth_and_segmentation(ec66_runner):
     u, v, z = obs.project(top[None])[0]
     assert abs(obs.depth[int(round(v)), int(round(u))] - z) < 0.002
     seg = ec66_runner.camera.render_segmentation(scene.data)
-    assert seg[int(round(v)), int(round(u))] == scene.target_geom
+    assert seg[int(round(v)), int(round(u))] in set(scene.target_geoms.tolist())
     # and back again
     world = obs.back_project(u, v, z)
     assert np.linalg.norm(world - top) < 1e-6

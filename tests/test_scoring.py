@@ -34,6 +34,10 @@ def held(**kw):
         (held(table_force_n=50.0), "collision"),
         (held(target_push_m=0.05), "collision"),
         (held(target_force_n=30.0), "collision"),
+        (
+            Trace(close_contacts=(True, False), phase_reached="done", hold_samples=100, lifted_others=["mug"]),
+            "wrong_object",
+        ),
         (Trace(reached=False, ik_failure="pre-grasp"), "unreachable"),
         (Trace(unstable="MuJoCo warning mjWARN_BADQACC"), "sim_unstable"),
     ],

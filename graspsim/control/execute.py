@@ -65,6 +65,7 @@ class Trace:
     hold_ok_samples: int = 0
     held_s: float = 0.0  # time at lift height with both jaws on the target, counted from the hold's start
     sim_time_s: float = 0.0
+    lifted_others: list[str] = field(default_factory=list)  # non-target objects up at lift height at the end
     waypoints: dict[str, list[float]] = field(default_factory=dict)
 
 
@@ -131,6 +132,7 @@ class Executor:
         trace = Trace()
         rest = scene.target_com()
         trace.rest_z = float(rest[2])
+        others_rest = {k: float(scene.com(k)[2]) for k in scene.active}
         timer.start("plan")
         paths, failure = self.plan(pose, d.qpos[h.arm_qpos_adr].copy())
         if failure is not None:
@@ -142,7 +144,7 @@ class Executor:
 
         def monitor_pre_close() -> None:
             trace.table_force_n = max(trace.table_force_n, scene.robot_contact_force(scene.table_geom))
-            trace.target_force_n = max(trace.target_force_n, scene.robot_contact_force(scene.target_geom))
+            trace.target_force_n = max(trace.target_force_n, scene.robot_contact_force(scene.target_geoms))
             push = float(np.linalg.norm(scene.target_com()[:2] - rest[:2]))
             trace.target_push_m = max(trace.target_push_m, push)
 
@@ -214,6 +216,11 @@ class Executor:
             if unbroken:
                 trace.held_s += self.dt_ctrl
         trace.final_rise_m = float(scene.target_com()[2] - trace.rest_z)
+        trace.lifted_others = [
+            scene.objects[k].id
+            for k in scene.active
+            if k != scene.target_index and scene.com(k)[2] - others_rest[k] >= self.scoring.lift_height_m
+        ]
         trace.phase_reached = "done"
         if hook:
             hook("end of hold")

@@ -104,7 +104,8 @@ class AttemptRunner:
         rng = attempt_rng(seed, index)
         try:
             timer.start("reset")
-            placed = self.scene.reset(rng, index)
+            placement = self.scene.reset(rng, index)
+            placed = placement.target
             record["scenario"] = {
                 "robot": self.config.scene.robot,
                 "camera": self.config.sensor.camera,
@@ -113,8 +114,9 @@ class AttemptRunner:
                 "light_scale": self.light.scale,
                 "perturbations": [list(p) for p in self.config.sensor.perturbations],
                 "layout": self.config.scene.layout,
-                "objects": [placed.object_id],
+                "objects": [p.object_id for p in placement.objects],
                 "target": placed.object_id,
+                "target_family": self.scene.target.family,
                 "placement": {"x": round(placed.x, 5), "y": round(placed.y, 5), "yaw": round(placed.yaw, 5)},
             }
             if hook:

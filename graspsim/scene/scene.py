@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
 import mujoco
@@ -9,12 +10,13 @@ import numpy as np
 
 from graspsim.config import AttemptConfig
 from graspsim.robots import get_robot
-from graspsim.scene.layout import sample_single_pose
+from graspsim.scene.layout import choose_target, sample_clutter, sample_single_pose
 from graspsim.scene.lights import LightRig
 from graspsim.scene.objects import ObjectSpec, load_object_set
 from graspsim.scene.tabletop import (
     CAMERA_NAME,
     FLASHLIGHT_NAME,
+    TABLE_HALF_XY,
     RobotHandles,
     build_scene_mjcf,
     compile_mjcf,
@@ -26,16 +28,27 @@ from graspsim.sensors.camera import get_camera
 from graspsim.sensors.observation import Light
 
 TABLE_Z = 0.0
+_COLLISION_GEOM = re.compile(r"_c\d+$")  # tabletop._add_objects names collision geoms OBJ_c0, OBJ_c1, ...
+_DROP_CLEARANCE_M = 0.002
+_TABLE_TINT = ((0.9, 1.05), (0.9, 1.02), (0.88, 1.0))  # per-attempt multipliers of the table's RGB
 
 
 @dataclass(frozen=True)
 class PlacedObject:
-    """The object an attempt is about, as placed (before settling)."""
+    """An object as placed for an attempt (before settling)."""
 
     object_id: str
     x: float
     y: float
     yaw: float
+
+
+@dataclass(frozen=True)
+class Placement:
+    """What an attempt put on the table, and which object it is about."""
+
+    target: PlacedObject
+    objects: tuple[PlacedObject, ...]
 
 
 class Scene:
@@ -47,23 +60,30 @@ class Scene:
         self.camera_spec = get_camera(config.sensor.camera)
         self.mount = config.sensor.mount or self.camera_spec.mount
         self.objects: tuple[ObjectSpec, ...] = load_object_set(config.scene.objects)
-        root = build_scene_mjcf(
-            self.robot, self.objects, self.camera_spec, self.mount, config.execution.grip_force_n
-        )
+        root = build_scene_mjcf(self.robot, self.objects, self.camera_spec, self.mount, config.execution.grip_force_n)
         self.model = compile_mjcf(root)
+        self.data = mujoco.MjData(self.model)
         self.camera_name = compiled_name(CAMERA_NAME, self.robot, self.mount)
         self.lights = LightRig(self.model, compiled_name(FLASHLIGHT_NAME, self.robot, self.mount))
         self.light = Light(config.scene.light, config.scene.light_scale)
         self.lights.apply(self.light)
-        self.data = mujoco.MjData(self.model)
         self.handles = RobotHandles.find(self.model, self.robot)
         m = self.model
         self._obj_body = np.array([m.body(object_name(o.id)).id for o in self.objects])
         self._obj_qadr = np.array([m.jnt_qposadr[m.joint(object_name(o.id)).id] for o in self.objects])
-        self._obj_geom = np.array([m.geom(object_name(o.id)).id for o in self.objects])
+        self._obj_geoms = [
+            np.array([g for g in range(m.ngeom) if m.geom_bodyid[g] == b and _COLLISION_GEOM.search(m.geom(g).name)])
+            for b in self._obj_body
+        ]
+        self._obj_all_geoms = [np.nonzero(m.geom_bodyid == b)[0] for b in self._obj_body]
+        self._nominal_mass = m.body_mass[self._obj_body].copy()
+        self._nominal_inertia = m.body_inertia[self._obj_body].copy()
+        self._table_mat = m.mat("table_mat").id
+        self._table_rgba = m.mat_rgba[self._table_mat].copy()
         self.table_geom = m.geom("table").id
         self.home_qpos = np.array(self.robot.home_qpos)
         self.target_index = 0
+        self.active: list[int] = []
         ng = m.ngeom
         self.is_left = np.zeros(ng, bool)
         self.is_left[list(self.handles.left_geoms)] = True
@@ -71,6 +91,7 @@ class Scene:
         self.is_right[list(self.handles.right_geoms)] = True
         self.is_robot = np.zeros(ng, bool)
         self.is_robot[list(self.handles.robot_geoms)] = True
+        self.is_target = np.zeros(ng, bool)
 
     # ---- per-attempt set-up -------------------------------------------------------------------------
 
@@ -78,44 +99,117 @@ class Scene:
         """Attempts cycle through the set, so every object gets a near-equal share of a protocol."""
         return index % len(self.objects)
 
-    def reset(self, rng: np.random.Generator, index: int) -> PlacedObject:
-        """Reset physics and place this attempt's object (chosen by index, posed by rng), settled."""
-        x, y, yaw = sample_single_pose(rng)
-        return self.place(self.objects[self.object_for_index(index)].id, x, y, yaw)
+    def reset(self, rng: np.random.Generator, index: int) -> Placement:
+        """Reset physics and lay out this attempt's objects (chosen and posed from rng), settled."""
+        layout = self.config.scene.layout
+        if layout == "single":
+            x, y, yaw = sample_single_pose(rng)
+            obj = self.objects[self.object_for_index(index)]
+            placed = self.place_many([(obj.id, x, y, TABLE_Z + _DROP_CLEARANCE_M, yaw)])[0]
+            self.randomise(rng)
+            self._settle()
+            return Placement(placed, (placed,))
+        if layout == "clutter":
+            count = self.config.scene.clutter_count
+            if not 1 <= count <= len(self.objects):
+                raise ValueError(f"clutter needs 1 to {len(self.objects)} objects from this set, asked {count}")
+            chosen = rng.choice(len(self.objects), size=count, replace=False)
+            poses = sample_clutter(rng, [self.objects[k] for k in chosen])
+            placed = self.place_many([(self.objects[k].id, *pose) for k, pose in zip(chosen, poses, strict=True)])
+            self.randomise(rng)
+            self._settle(self.config.scene.clutter_settle_s)
+            target = choose_target(self, self.config.scene.target_rule, [int(k) for k in chosen])
+            self._set_target(target)
+            return Placement(placed[[int(k) for k in chosen].index(target)], tuple(placed))
+        raise ValueError(f"unknown layout {layout!r}")
 
     def place(self, object_id: str, x: float, y: float, yaw: float) -> PlacedObject:
-        """Reset physics, park every object, put one on the table at (x, y, yaw) and let it settle."""
+        """Reset physics, park every object, put one on the table at (x, y, yaw) with nominal properties,
+        and let it settle (for tests and tools that need a chosen pose)."""
+        placed = self.place_many([(object_id, x, y, TABLE_Z + _DROP_CLEARANCE_M, yaw)])[0]
+        self._settle()
+        return placed
+
+    def place_many(self, poses: list[tuple[str, float, float, float, float]]) -> list[PlacedObject]:
+        """Reset physics and put objects at (id, x, y, z of their lowest point, yaw); the first is the target."""
         m, d = self.model, self.data
         ids = [o.id for o in self.objects]
-        if object_id not in ids:
-            raise KeyError(f"object {object_id!r} is not in set {self.config.scene.objects!r}")
         mujoco.mj_resetData(m, d)
+        self.active = []
         for k, adr in enumerate(self._obj_qadr):
             self._activate(k, False)
             d.qpos[adr : adr + 3] = park_position(k)
             d.qpos[adr + 3 : adr + 7] = (1.0, 0.0, 0.0, 0.0)
-        self.target_index = ids.index(object_id)
-        obj = self.objects[self.target_index]
-        self._activate(self.target_index, True)
-        adr = self._obj_qadr[self.target_index]
-        d.qpos[adr : adr + 3] = (x, y, TABLE_Z + obj.rest_height + 0.001)
-        d.qpos[adr + 3 : adr + 7] = (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2))
+        out = []
+        for object_id, x, y, z, yaw in poses:
+            if object_id not in ids:
+                raise KeyError(f"object {object_id!r} is not in set {self.config.scene.objects!r}")
+            k = ids.index(object_id)
+            self._activate(k, True)
+            self.active.append(k)
+            adr = self._obj_qadr[k]
+            d.qpos[adr : adr + 3] = (x, y, z)
+            d.qpos[adr + 3 : adr + 7] = (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2))
+            out.append(PlacedObject(object_id, float(x), float(y), float(yaw)))
+        self._set_target(self.active[0])
         h = self.handles
         d.qpos[h.arm_qpos_adr] = self.home_qpos
         d.ctrl[h.arm_actuators] = self.home_qpos
         d.qpos[h.jaw_qpos_adr] = 0.0
         d.ctrl[h.jaw_actuator] = 0.0
+        self._restore_nominal()
         mujoco.mj_forward(m, d)
-        mujoco.mj_step(m, d, nstep=int(round(self.config.scene.settle_s / m.opt.timestep)))
-        return PlacedObject(obj.id, float(x), float(y), float(yaw))
+        return out
+
+    def settle(self, seconds: float | None = None) -> None:
+        """Let the placed objects come to rest (the robot holds its home pose)."""
+        self._settle(seconds)
+
+    def _settle(self, seconds: float | None = None) -> None:
+        seconds = self.config.scene.settle_s if seconds is None else seconds
+        mujoco.mj_step(self.model, self.data, nstep=int(round(seconds / self.model.opt.timestep)))
+
+    def randomise(self, rng: np.random.Generator) -> None:
+        """Colour, mass and friction of the active objects within their set's ranges; the table's tint."""
+        m = self.model
+        for k in self.active:
+            obj = self.objects[k]
+            if obj.rgba is None:
+                base = np.asarray(obj.palette[int(rng.integers(len(obj.palette)))])
+                rgba = np.append(np.clip(base * rng.uniform(0.85, 1.15, 3), 0.0, 1.0), 1.0)
+                m.geom_rgba[self._obj_all_geoms[k]] = rgba
+            lo, hi = obj.density
+            if hi > lo:
+                factor = rng.uniform(lo, hi) / obj.nominal_density
+                m.body_mass[self._obj_body[k]] = self._nominal_mass[k] * factor
+                m.body_inertia[self._obj_body[k]] = self._nominal_inertia[k] * factor
+            lo, hi = obj.friction
+            m.geom_friction[self._obj_geoms[k], 0] = rng.uniform(lo, hi) if hi > lo else lo
+        tint = [rng.uniform(a, b) for a, b in _TABLE_TINT]
+        m.mat_rgba[self._table_mat, :3] = np.clip(self._table_rgba[:3] * tint, 0.0, 1.0)
+
+    def _restore_nominal(self) -> None:
+        m = self.model
+        m.body_mass[self._obj_body] = self._nominal_mass
+        m.body_inertia[self._obj_body] = self._nominal_inertia
+        for k, obj in enumerate(self.objects):
+            m.geom_friction[self._obj_geoms[k], 0] = obj.friction[0]
+        m.mat_rgba[self._table_mat] = self._table_rgba
 
     def _activate(self, k: int, active: bool) -> None:
         """A parked object floats (gravcomp) and collides with nothing; an active one is a normal body."""
-        body, geom, flag = self._obj_body[k], self._obj_geom[k], 1 if active else 0
+        body, flag = self._obj_body[k], 1 if active else 0
         self.model.body_gravcomp[body] = 1.0 - flag
         # the broad phase filters on the body's collision bits (compiled as the OR of its geoms'): set both
-        self.model.geom_contype[geom] = self.model.geom_conaffinity[geom] = flag
+        geoms = self._obj_geoms[k]
+        self.model.geom_contype[geoms] = flag
+        self.model.geom_conaffinity[geoms] = flag
         self.model.body_contype[body] = self.model.body_conaffinity[body] = flag
+
+    def _set_target(self, k: int) -> None:
+        self.target_index = k
+        self.is_target[:] = False
+        self.is_target[self._obj_geoms[k]] = True
 
     # ---- state queries ------------------------------------------------------------------------------
 
@@ -124,23 +218,34 @@ class Scene:
         return self.objects[self.target_index]
 
     @property
-    def target_geom(self) -> int:
-        return int(self._obj_geom[self.target_index])
+    def target_geoms(self) -> np.ndarray:
+        return self._obj_geoms[self.target_index]
+
+    def com(self, k: int) -> np.ndarray:
+        return self.data.xipos[self._obj_body[k]].copy()
 
     def target_com(self) -> np.ndarray:
-        return self.data.xipos[self._obj_body[self.target_index]].copy()
+        return self.com(self.target_index)
+
+    def world_vertices(self, k: int) -> np.ndarray:
+        body = self._obj_body[k]
+        R = self.data.xmat[body].reshape(3, 3)
+        return self.objects[k].vertices @ R.T + self.data.xpos[body]
 
     def target_footprint_world(self) -> np.ndarray:
         """The target's outline seen from above, in world xy (N x 2), for the oracle."""
-        body = self._obj_body[self.target_index]
-        R = self.data.xmat[body].reshape(3, 3)
-        pts = self.target.footprint_xy()
-        local = np.column_stack([pts, np.zeros(len(pts))])
-        return (local @ R.T + self.data.xpos[body])[:, :2]
+        from scipy.spatial import ConvexHull
+
+        xy = self.world_vertices(self.target_index)[:, :2]
+        return xy[ConvexHull(xy).vertices]
 
     def target_top_z(self) -> float:
-        """Highest point of the target (upright primitives: centre height + half height)."""
-        return float(self.data.xpos[self._obj_body[self.target_index]][2] + self.target.extents[2] / 2)
+        return float(self.world_vertices(self.target_index)[:, 2].max())
+
+    def on_table(self, k: int) -> bool:
+        com = self.com(k)
+        hx, hy = TABLE_HALF_XY
+        return bool(com[2] > TABLE_Z and abs(com[0]) < hx and abs(com[1]) < hy)
 
     def jaw_contacts(self) -> tuple[bool, bool]:
         """Whether each jaw (finger or pad) touches the target."""
@@ -148,22 +253,23 @@ class Scene:
         if d.ncon == 0:
             return False, False
         g = d.contact.geom[: d.ncon]
-        target = self.target_geom
-        with_target = (g[:, 0] == target) | (g[:, 1] == target)
-        other = np.where(g[:, 0] == target, g[:, 1], g[:, 0])[with_target]
+        first_is_target = self.is_target[g[:, 0]]
+        with_target = first_is_target | self.is_target[g[:, 1]]
+        other = np.where(first_is_target, g[:, 1], g[:, 0])[with_target]
         return bool(self.is_left[other].any()), bool(self.is_right[other].any())
 
-    def robot_contact_force(self, geom: int) -> float:
-        """Largest normal force between any robot geom and `geom` (the table, the target) now."""
+    def robot_contact_force(self, geoms: int | np.ndarray) -> float:
+        """Largest normal force between any robot geom and the given geom(s) (the table, the target) now."""
         d = self.data
         if d.ncon == 0:
             return 0.0
+        mask = np.zeros(self.model.ngeom, bool)
+        mask[geoms] = True
         g = d.contact.geom[: d.ncon]
-        pairs = ((g[:, 0] == geom) & self.is_robot[g[:, 1]]) | ((g[:, 1] == geom) & self.is_robot[g[:, 0]])
-        hits = np.nonzero(pairs)[0]
+        pairs = (mask[g[:, 0]] & self.is_robot[g[:, 1]]) | (mask[g[:, 1]] & self.is_robot[g[:, 0]])
         force = np.zeros(6)
         worst = 0.0
-        for i in hits:
+        for i in np.nonzero(pairs)[0]:
             mujoco.mj_contactForce(self.model, d, int(i), force)
             worst = max(worst, abs(float(force[0])))
         return worst

@@ -167,23 +167,35 @@ def _add_world(root: mjcf.RootElement) -> None:
 
 
 def _add_objects(root: mjcf.RootElement, objects: tuple[ObjectSpec, ...]) -> None:
+    """Every object of the set as a parked free body: explicit inertia from its solid, one collision geom
+    per part (collisions off until an attempt activates it), and a visual mesh when the family has one."""
     for k, obj in enumerate(objects):
-        body = root.worldbody.add("body", name=object_name(obj.id), pos=park_position(k), gravcomp=1)
-        body.add("freejoint", name=object_name(obj.id))
-        spheres = obj.family == "sphere"
-        body.add(
-            "geom",
-            name=object_name(obj.id),
-            type=obj.family,
-            size=list(obj.size),
-            density=obj.density,
-            rgba=list(obj.rgba),
-            contype=0,
-            conaffinity=0,
-            # a ball on a table needs rolling friction (condim 6) or it rolls off at the slightest touch
-            condim=6 if spheres else 3,
-            friction=[obj.friction, 0.005, 0.0005 if spheres else 0.0001],
-        )
+        name = object_name(obj.id)
+        body = root.worldbody.add("body", name=name, pos=park_position(k), gravcomp=1)
+        body.add("freejoint", name=name)
+        com, moments, quat = obj.inertia()
+        body.add("inertial", pos=com.tolist(), mass=obj.mass, diaginertia=moments.tolist(), quat=list(quat))
+        rgba = list(obj.rgba or (*obj.palette[0], 1.0))  # per-attempt colours are set at reset
+        has_visual = obj.geometry.visual is not None
+        for i, part in enumerate(obj.parts):
+            geom = {
+                "name": f"{name}_c{i}", "contype": 0, "conaffinity": 0, "rgba": rgba, "mass": 0,
+                "group": 3 if has_visual else 2, "condim": 6 if part.kind == "sphere" else 3,
+                "friction": [obj.friction[0], 0.005, 0.0005 if part.kind == "sphere" else 0.0001],
+            }
+            if part.kind == "mesh":
+                mesh_name = f"{name}_m{i}"
+                root.asset.add("mesh", name=mesh_name, vertex=part.vertices.ravel().tolist(),
+                               face=part.faces.ravel().tolist(), maxhullvert=64)
+                body.add("geom", type="mesh", mesh=mesh_name, **geom)
+            else:
+                body.add("geom", type=part.kind, size=list(part.size), pos=list(part.pos), quat=list(part.quat), **geom)
+        if has_visual:
+            visual = obj.geometry.visual
+            root.asset.add("mesh", name=f"{name}_visual", vertex=np.asarray(visual.vertices).ravel().tolist(),
+                           face=np.asarray(visual.faces).ravel().tolist())
+            body.add("geom", name=f"{name}_visual", type="mesh", mesh=f"{name}_visual", contype=0, conaffinity=0,
+                     group=2, rgba=rgba, mass=0)
 
 
 def park_position(k: int) -> list[float]:
