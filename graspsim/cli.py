@@ -29,11 +29,26 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _count_range(text: str) -> tuple[int, int]:
+    try:
+        low, _, high = text.partition("-")
+        values = (int(low), int(high or low))
+    except ValueError:
+        raise SpecError("command line", "--clutter-count", text, "expected N or N-M") from None
+    if not 1 <= values[0] <= values[1]:
+        raise SpecError("command line", "--clutter-count", text, "expected 1 <= N <= M")
+    return values
+
+
 def _add_scene_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--robot", default="ec66", choices=sorted(ROBOTS), help="arm with the parallel gripper")
     p.add_argument("--objects", default="primitives", help="object set: a name in scenes/ or a .toml path")
     p.add_argument("--layout", default="single", choices=LAYOUTS)
-    p.add_argument("--clutter-count", type=int, default=SceneConfig.clutter_count, help="objects in a clutter pile")
+    p.add_argument(
+        "--clutter-count",
+        default=f"{SceneConfig.clutter_count}-{SceneConfig.clutter_max}",
+        help="objects in a clutter pile: N or N-M (drawn per attempt)",
+    )
     p.add_argument(
         "--target", default=SceneConfig.target_rule, help="clutter target: nearest_centre, topmost, class:FAMILY"
     )
@@ -75,6 +90,7 @@ def _config(args: argparse.Namespace) -> AttemptConfig:
     for name, value in (("--grip-force", args.grip_force), ("--lift-height", args.lift_height), ("--hold", args.hold)):
         if not value > 0:
             raise SpecError("command line", name, value, "must be positive")
+    clutter = _count_range(args.clutter_count)
     if not args.light_scale >= 0:
         raise SpecError("command line", "--light-scale", args.light_scale, "must be non-negative")
     return AttemptConfig(
@@ -84,7 +100,8 @@ def _config(args: argparse.Namespace) -> AttemptConfig:
             layout=args.layout,
             light=args.light,
             light_scale=args.light_scale,
-            clutter_count=args.clutter_count,
+            clutter_count=clutter[0],
+            clutter_max=clutter[1],
             target_rule=args.target,
         ),
         sensor=SensorConfig(
@@ -170,6 +187,39 @@ def cmd_render(args: argparse.Namespace) -> int:
             f"{100 * row['depth_valid']:>12.1f}%"
         )
     print(f"wrote {Path(args.out) / 'sheet.png'}, rgb_<level>.png and depth_<level>.npy")
+    return 0
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    """Wall time of scene building and of every phase of an attempt, on this machine, in-process."""
+    import statistics
+    import time
+
+    from graspsim.protocol.runner import AttemptRunner
+    from graspsim.scene.objects.decompose import DecompositionStats
+
+    config = _config(args)
+    t0 = time.perf_counter()
+    runner = AttemptRunner(config, _policy_ref(args))
+    build_s = time.perf_counter() - t0
+    records = [runner.run(args.seed, i) for i in range(args.attempts)]
+    phases: dict[str, list[float]] = {}
+    for rec in records:
+        for phase, seconds in rec["timings"].items():
+            phases.setdefault(phase, []).append(seconds)
+    wall = sum(p for p in phases.get("total", []))
+    print(
+        f"scene build (compile, IK model, camera, policy): {build_s:.2f} s"
+        f"  (CoACD runs {DecompositionStats.runs}, cache hits {DecompositionStats.hits})"
+    )
+    print(f"{'phase':<14}{'median ms':>10}{'max ms':>9}")
+    for phase, values in phases.items():
+        print(f"{phase:<14}{1000 * statistics.median(values):>10.1f}{1000 * max(values):>9.1f}")
+    ok = sum(int(r["outcome"]["success"]) for r in records)
+    print(
+        f"{args.attempts} attempts in {wall:.1f} s: {args.attempts / max(wall, 1e-9):.2f} attempts/s per worker, "
+        f"{ok} successes"
+    )
     return 0
 
 
@@ -306,6 +356,13 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("--lights", default="normal,A,B,C,D", help="comma-separated light levels")
     render.add_argument("--out", required=True, help="directory for sheet.png and the raw frames")
     render.set_defaults(func=cmd_render)
+
+    bench = sub.add_parser("bench", help="time scene building and every phase of an attempt (one process)")
+    _add_policy_args(bench, "oracle")
+    _add_scene_args(bench)
+    bench.add_argument("--attempts", type=_positive_int, default=20)
+    bench.add_argument("--seed", type=int, default=0)
+    bench.set_defaults(func=cmd_bench)
 
     objs = sub.add_parser("objects", help="list the objects of a set (or of every set); --sheet draws them")
     objs.add_argument("--set", default=None, help="object set name or .toml path (default: every shipped set)")

@@ -63,7 +63,8 @@ class SceneConfig:
     light: str = "normal"  # normal, or RLGD's flashlight-only levels A > B > C > D
     light_scale: float = 1.0  # multiplies the level's light source, for continuous sweeps
     settle_s: float = 0.5  # objects fall the last millimetres and come to rest before the capture
-    clutter_count: int = 6  # objects dropped by the clutter layout
+    clutter_count: int = 5  # the clutter layout drops between clutter_count and clutter_max objects
+    clutter_max: int = 10
     clutter_settle_s: float = 1.5  # a dropped pile needs longer to come to rest
     target_rule: str = "nearest_centre"  # clutter target: nearest_centre | topmost | class:FAMILY
 

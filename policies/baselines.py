@@ -18,6 +18,7 @@ def _image_grasp(
 
     The camera's ray through a pixel meets the first surface it hits (a mug's inside bottom, not its rim), so
     the pixel is found by fixed-point iteration on the height of that surface, starting from z."""
+    top = z
     for _ in range(4):
         u, v, _ = obs.project(np.array([[centre[0], centre[1], z]]))[0]
         if not (0 <= u <= obs.width - 1 and 0 <= v <= obs.height - 1):
@@ -25,7 +26,7 @@ def _image_grasp(
         d = robust_depth(obs.depth, u, v)
         if not math.isfinite(d):
             break
-        z = float(obs.back_project(u, v, d)[2])
+        z = float(np.clip(obs.back_project(u, v, d)[2], 0.0, top))  # another object or the floor: stay sane
     c = np.array([centre[0], centre[1], z])
     half = 0.5 * opening_m * np.array([direction[0], direction[1], 0.0])
     pts = obs.project(np.stack([c, c + half, c - half]))

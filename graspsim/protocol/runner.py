@@ -119,6 +119,10 @@ class AttemptRunner:
                 "target_family": self.scene.target.family,
                 "placement": {"x": round(placed.x, 5), "y": round(placed.y, 5), "yaw": round(placed.yaw, 5)},
             }
+            unstable = self.scene.unstable_reason()
+            if unstable is not None:  # the layout's settling blew up: this attempt's outcome, not a crash
+                record["error"] = f"settling: {unstable}"
+                return self._finish(record, Outcome(False, "sim_unstable"), timer)
             if hook:
                 hook("before")
             if self.scene.mount == "wrist":

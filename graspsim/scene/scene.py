@@ -110,10 +110,23 @@ class Scene:
             self._settle()
             return Placement(placed, (placed,))
         if layout == "clutter":
-            count = self.config.scene.clutter_count
-            if not 1 <= count <= len(self.objects):
-                raise ValueError(f"clutter needs 1 to {len(self.objects)} objects from this set, asked {count}")
+            low, high = (
+                self.config.scene.clutter_count,
+                max(self.config.scene.clutter_max, self.config.scene.clutter_count),
+            )
+            if not 1 <= low <= high <= len(self.objects):
+                raise ValueError(f"clutter needs 1 to {len(self.objects)} objects from this set, asked {low}-{high}")
+            count = int(rng.integers(low, high + 1))
             chosen = rng.choice(len(self.objects), size=count, replace=False)
+            rule = self.config.scene.target_rule
+            if rule.startswith("class:"):  # the pile must hold an object of the class the attempt asks for
+                family = rule.split(":", 1)[1]
+                of_class = [k for k, o in enumerate(self.objects) if o.family == family]
+                if not of_class:
+                    raise ValueError(f"target rule {rule!r}: set {self.config.scene.objects!r} has no {family}")
+                if not any(self.objects[k].family == family for k in chosen):
+                    pick = of_class[int(rng.integers(len(of_class)))]
+                    chosen[0] = pick if pick not in chosen else chosen[0]
             poses = sample_clutter(rng, [self.objects[k] for k in chosen])
             placed = self.place_many([(self.objects[k].id, *pose) for k, pose in zip(chosen, poses, strict=True)])
             self.randomise(rng)

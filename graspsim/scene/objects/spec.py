@@ -12,6 +12,7 @@ from graspsim.robots.gripper import MAX_OPENING_M
 from graspsim.scene.objects.decompose import convex_decomposition
 from graspsim.scene.objects.geometry import Geometry, Part
 
+MIN_GYRATION_M = 0.008
 PAD_LOWEST_M = 0.006  # the jaws' pads reach no lower than this above the table: flatter objects slip under
 
 
@@ -57,7 +58,10 @@ class ObjectSpec:
         quat = trimesh.transformations.quaternion_from_matrix(
             np.vstack([np.column_stack([axes, [0, 0, 0]]), [0, 0, 0, 1]])
         )
-        return com, np.maximum(moments, 1e-9), quat
+        # thin rods (a screwdriver's 3 mm shaft) have axial moments so small that a 2 ms step cannot resolve
+        # their spin in contact: floor every moment at a fifth of the largest and at m (8 mm)^2
+        floor = max(0.2 * float(moments.max()), solid.mass * MIN_GYRATION_M**2)
+        return com, np.maximum(moments, floor), quat
 
     @property
     def vertices(self) -> np.ndarray:
