@@ -130,7 +130,7 @@ class Scene:
             poses = sample_clutter(rng, [self.objects[k] for k in chosen])
             placed = self.place_many([(self.objects[k].id, *pose) for k, pose in zip(chosen, poses, strict=True)])
             self.randomise(rng)
-            self._settle(self.config.scene.clutter_settle_s)
+            self._settle(self.config.scene.clutter_settle_s, substeps=4)
             target = choose_target(self, self.config.scene.target_rule, [int(k) for k in chosen])
             self._set_target(target)
             return Placement(placed[[int(k) for k in chosen].index(target)], tuple(placed))
@@ -178,9 +178,16 @@ class Scene:
         """Let the placed objects come to rest (the robot holds its home pose)."""
         self._settle(seconds)
 
-    def _settle(self, seconds: float | None = None) -> None:
+    def _settle(self, seconds: float | None = None, substeps: int = 1) -> None:
+        """Step the physics for `seconds`; `substeps` > 1 divides the timestep for violent phases (a pile
+        of objects landing on one another), then restores it."""
         seconds = self.config.scene.settle_s if seconds is None else seconds
-        mujoco.mj_step(self.model, self.data, nstep=int(round(seconds / self.model.opt.timestep)))
+        dt = self.model.opt.timestep
+        self.model.opt.timestep = dt / substeps
+        try:
+            mujoco.mj_step(self.model, self.data, nstep=int(round(seconds / dt)) * substeps)
+        finally:
+            self.model.opt.timestep = dt
 
     def randomise(self, rng: np.random.Generator) -> None:
         """Colour, mass and friction of the active objects within their set's ranges; the table's tint."""

@@ -179,7 +179,10 @@ def _add_objects(root: mjcf.RootElement, objects: tuple[ObjectSpec, ...]) -> Non
         has_visual = obj.geometry.visual is not None
         for i, part in enumerate(obj.parts):
             geom = {
-                "name": f"{name}_c{i}", "contype": 0, "conaffinity": 0, "rgba": rgba, "mass": 0,
+                # collisions on at compile time: MuJoCo builds a mesh's convex-hull graph only for colliding
+                # geoms, and without it a hull meets the table at a single point and sinks; Scene switches the
+                # parked objects off at run time
+                "name": f"{name}_c{i}", "contype": 1, "conaffinity": 1, "rgba": rgba, "mass": 0,
                 "group": 3 if has_visual else 2, "condim": 6 if part.kind == "sphere" else 3,
                 "friction": [obj.friction[0], 0.005, 0.0005 if part.kind == "sphere" else 0.0001],
             }
@@ -199,7 +202,7 @@ def _add_objects(root: mjcf.RootElement, objects: tuple[ObjectSpec, ...]) -> Non
 
 
 def park_position(k: int) -> list[float]:
-    return [PARK_ORIGIN[0] + 0.3 * k, PARK_ORIGIN[1], PARK_ORIGIN[2]]
+    return [PARK_ORIGIN[0] + 0.5 * k, PARK_ORIGIN[1], PARK_ORIGIN[2]]  # 0.5 m apart: no two ever touch
 
 
 def _mount_robot(root: mjcf.RootElement, robot: RobotSpec, grip_force_n: float) -> mjcf.RootElement:
