@@ -13,6 +13,7 @@ from graspsim.scene.layout import sample_clutter
 from graspsim.scene.objects import FAMILIES, load_object_set
 from graspsim.scene.objects.decompose import DecompositionStats, convex_decomposition
 from graspsim.scene.scene import Scene
+from graspsim.scoring import CATEGORIES
 
 
 def test_sets_list_their_objects(capsys):
@@ -59,15 +60,8 @@ def test_clutter_attempt_and_target_rule():
     runner = AttemptRunner(config, PolicyRef("oracle"))
     record = runner.run(0, 0)
     assert len(record["scenario"]["objects"]) >= 5
-    assert record["outcome"]["category"] in {
-        "success",
-        "missed",
-        "slipped",
-        "collision",
-        "wrong_object",
-        "unreachable",
-        "sim_unstable",
-    }
+    # any physical outcome; the oracle never makes a bad prediction or raises
+    assert record["outcome"]["category"] in set(CATEGORIES) - {"invalid_prediction", "policy_error", "error"}
     assert record["scenario"]["target_family"] == "box" or record["outcome"]["category"] == "sim_unstable"
 
 

@@ -174,10 +174,6 @@ class Scene:
         mujoco.mj_forward(m, d)
         return out
 
-    def settle(self, seconds: float | None = None) -> None:
-        """Let the placed objects come to rest (the robot holds its home pose)."""
-        self._settle(seconds)
-
     def _settle(self, seconds: float | None = None, substeps: int = 1) -> None:
         """Step the physics for `seconds`; `substeps` > 1 divides the timestep for violent phases (a pile
         of objects landing on one another), then restores it."""
