@@ -67,6 +67,10 @@ class Scene:
         self.lights = LightRig(self.model, compiled_name(FLASHLIGHT_NAME, self.robot, self.mount))
         self.light = Light(config.scene.light, config.scene.light_scale)
         self.lights.apply(self.light)
+        if config.scene.layout == "clutter":
+            # implicitfast drops the velocity derivatives of the Coriolis terms; light objects spinning in a
+            # pile then blew up (NaN accelerations) where the full implicit integrator stays stable
+            self.model.opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICIT
         self.handles = RobotHandles.find(self.model, self.robot)
         m = self.model
         self._obj_body = np.array([m.body(object_name(o.id)).id for o in self.objects])
