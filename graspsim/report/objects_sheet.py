@@ -34,7 +34,8 @@ def render_objects_sheet(objects: tuple[ObjectSpec, ...], out: str | Path, title
     )
     root.asset.add("material", name="grid", texture="grid", texrepeat=[40, 40])
     root.worldbody.add("geom", type="plane", size=[2, 2, 0.1], material="grid")
-    root.worldbody.add("light", directional=True, pos=[0.3, -0.3, 1.0], dir=[-0.3, 0.3, -1.0], diffuse=[0.6] * 3)
+    root.worldbody.add("light", directional=True, pos=[0.3, -0.3, 1.0], dir=[-0.3, 0.3, -1.0], diffuse=[0.6] * 3,
+                       castshadow=False)
     _add_objects(root, objects)
     model = compile_mjcf(root)
     data = mujoco.MjData(model)

@@ -34,7 +34,7 @@ SIDE_CAMERA_EYE = (0.85, 0.55, 0.50)
 SIDE_CAMERA_TARGET = (0.0, -0.10, 0.18)
 # object centres are placed inside this region: the table less a margin, all of it in reach and in view
 WORKSPACE_XY = ((-0.20, 0.20), (-0.15, 0.15))
-PARK_ORIGIN = (0.0, -6.0, -0.4)
+PARK_ORIGIN = (2.0, -2.0, -0.4)
 CAMERA_NAME = "rgbd"
 FLASHLIGHT_NAME = "flashlight"
 
@@ -202,7 +202,9 @@ def _add_objects(root: mjcf.RootElement, objects: tuple[ObjectSpec, ...]) -> Non
 
 
 def park_position(k: int) -> list[float]:
-    return [PARK_ORIGIN[0] + 0.5 * k, PARK_ORIGIN[1], PARK_ORIGIN[2]]  # 0.5 m apart: no two ever touch
+    # rows of ten, 0.5 m apart so no two ever touch; a compact block keeps the model's extent (and with it the
+    # shadow maps' resolution) the same for a 9- or a 75-object set
+    return [PARK_ORIGIN[0] + 0.5 * (k % 10), PARK_ORIGIN[1] - 0.5 * (k // 10), PARK_ORIGIN[2]]
 
 
 def _mount_robot(root: mjcf.RootElement, robot: RobotSpec, grip_force_n: float) -> mjcf.RootElement:
