@@ -12,6 +12,7 @@ import dataclasses
 import json
 import multiprocessing
 import os
+import threading
 import time
 import traceback
 from collections.abc import Callable, Iterable
@@ -178,8 +179,17 @@ def _jsonable(obj: Any) -> Any:
 _WORKER: AttemptRunner | None = None
 
 
+def _exit_with_parent(parent: int) -> None:
+    """A worker whose run was killed (kill -9 included) would otherwise live on, orphaned, holding a core."""
+    while True:
+        time.sleep(1.0)
+        if os.getppid() != parent:
+            os._exit(1)
+
+
 def _init_worker(config: AttemptConfig, policy_ref: PolicyRef, threads: int) -> None:
     global _WORKER
+    threading.Thread(target=_exit_with_parent, args=(os.getppid(),), daemon=True).start()
     os.environ.setdefault("MUJOCO_GL", "egl")
     try:
         import torch
