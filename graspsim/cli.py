@@ -117,9 +117,7 @@ def _config(args: argparse.Namespace) -> AttemptConfig:
 
 
 def _policy_ref(args: argparse.Namespace) -> PolicyRef:
-    ref = PolicyRef(args.policy, parse_policy_args(args.policy_arg))
-    load_policy(ref)  # fail here, before any attempt, if it cannot be loaded
-    return ref
+    return PolicyRef(args.policy, parse_policy_args(args.policy_arg))
 
 
 def cmd_run(args: argparse.Namespace) -> int:

@@ -265,6 +265,7 @@ def run_protocol(
     """Run (or resume) the attempts of a request into out_dir; returns the summary (also written)."""
     from graspsim.report.summary import summarise
 
+    load_policy(request.policy)  # a policy that cannot load fails here: before any file or worker exists
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     run_file = out / RUN_FILE
@@ -303,7 +304,6 @@ def run_protocol(
             for i in pending:
                 keep(runner.run(request.seed, i))
         elif pending:
-            load_policy(request.policy)  # a policy that cannot load fails here, not in every worker
             threads = max(1, (os.cpu_count() or 1) // workers)
             ctx = multiprocessing.get_context("spawn")
             with ProcessPoolExecutor(
