@@ -22,7 +22,6 @@ from graspsim.scene.scene import Scene
 from graspsim.scene.tabletop import WRIST_CAMERA_FROM_TCP, WRIST_OBSERVATION_CAMERA_POS
 
 PhaseHook = Callable[[str], None]
-PRE_CLOSE_PHASES = ("open", "pregrasp", "descend")
 
 
 class PhaseTimer:
@@ -66,7 +65,6 @@ class Trace:
     held_s: float = 0.0  # time at lift height with both jaws on the target, counted from the hold's start
     sim_time_s: float = 0.0
     lifted_others: list[str] = field(default_factory=list)  # non-target objects up at lift height at the end
-    waypoints: dict[str, list[float]] = field(default_factory=dict)
 
 
 def _min_jerk(s: np.ndarray | float) -> np.ndarray | float:
@@ -138,7 +136,6 @@ class Executor:
         if failure is not None:
             trace.reached, trace.ik_failure = False, failure
             return trace
-        trace.waypoints = {k: v[-1].round(4).tolist() for k, v in paths.items()}
         opening = float(np.clip(pose.opening_m + cfg.opening_margin_m, cfg.min_opening_m, cfg.max_opening_m))
         t0 = d.time
 
@@ -147,9 +144,6 @@ class Executor:
             trace.target_force_n = max(trace.target_force_n, scene.robot_contact_force(scene.target_geoms))
             push = float(np.linalg.norm(scene.target_com()[:2] - rest[:2]))
             trace.target_push_m = max(trace.target_push_m, push)
-
-        def follow(path: np.ndarray, duration: float, monitor: Callable[[], None] | None) -> bool:
-            return self._follow(path, duration, trace, monitor)
 
         # open: the jaws pre-shape to the predicted opening while the arm waits
         timer.start("open")
@@ -161,14 +155,14 @@ class Executor:
         timer.start("pregrasp")
         trace.phase_reached = "pregrasp"
         move = paths["pregrasp"]
-        if not follow(move, self.move_duration(move[0], move[1]), monitor_pre_close):
+        if not self._follow(move, self.move_duration(move[0], move[1]), trace, monitor_pre_close):
             return self._finish(trace, t0)
         if hook:
             hook("pre-grasp")
         # descend
         timer.start("descend")
         trace.phase_reached = "descend"
-        if not follow(paths["descend"], cfg.descend_s, monitor_pre_close):
+        if not self._follow(paths["descend"], cfg.descend_s, trace, monitor_pre_close):
             return self._finish(trace, t0)
         # close until the jaws stall
         timer.start("close")
@@ -195,7 +189,7 @@ class Executor:
         # lift
         timer.start("lift")
         trace.phase_reached = "lift"
-        if not follow(paths["lift"], cfg.lift_s, monitor_rise):
+        if not self._follow(paths["lift"], cfg.lift_s, trace, monitor_rise):
             return self._finish(trace, t0)
         if hook:
             hook("lifted")

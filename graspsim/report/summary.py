@@ -60,7 +60,7 @@ def summarise(records: list[dict[str, Any]], request: RunRequest, policy: str, w
         "protocol": request.protocol,
         "policy": policy,
         "graspsim_version": graspsim.__version__,
-        "config": {**request.identity(), "workers_independent": True},
+        "config": request.identity(),
         "attempts": n,
         "successes": successes,
         "success_rate": overall["rate"],

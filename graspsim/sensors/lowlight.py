@@ -10,6 +10,7 @@ untouched.  The figures follow the physical form in TECH-NOTES ("Unprocessing im
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,6 +21,7 @@ _ENCODE_STEPS = 1 << 16
 POISSON_BELOW_E = 50.0
 
 
+@functools.lru_cache(maxsize=4)
 def _encode_table(bits: int) -> np.ndarray:
     levels = 2**bits - 1
     return np.round((np.arange(_ENCODE_STEPS) / (_ENCODE_STEPS - 1)) ** (1.0 / GAMMA) * levels).astype(np.uint8)

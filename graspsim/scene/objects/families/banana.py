@@ -4,7 +4,7 @@ import numpy as np
 import trimesh
 
 from graspsim.scene.objects.families import Family, register
-from graspsim.scene.objects.geometry import Geometry
+from graspsim.scene.objects.geometry import Geometry, mesh_geometry
 
 _PALETTE = ((0.95, 0.85, 0.25), (0.85, 0.8, 0.3))
 
@@ -39,7 +39,7 @@ def build(length: float, radius: float, bend: float) -> Geometry:
         faces.append([end, last + (j + 1) % sides, last + j])
     mesh = trimesh.Trimesh(verts, np.array(faces), process=True)
     trimesh.repair.fix_normals(mesh)
-    return Geometry((), mesh, mesh, decompose=mesh)
+    return mesh_geometry(mesh)
 
 
 FAMILY = register(

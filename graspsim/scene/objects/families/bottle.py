@@ -4,7 +4,7 @@ import numpy as np
 import trimesh
 
 from graspsim.scene.objects.families import Family, register
-from graspsim.scene.objects.geometry import Geometry
+from graspsim.scene.objects.geometry import Geometry, mesh_geometry
 
 _PALETTE = ((0.2, 0.5, 0.3), (0.35, 0.6, 0.85), (0.85, 0.85, 0.9), (0.6, 0.3, 0.15))
 
@@ -16,7 +16,7 @@ def build(radius: float, height: float, neck_radius: float) -> Geometry:
         [[0.0, 0.0], [radius, 0.0], [radius, shoulder], [neck_radius, neck], [neck_radius, height], [0.0, height]]
     )
     mesh = trimesh.creation.revolve(profile, sections=40)
-    return Geometry((), mesh, mesh, decompose=mesh)
+    return mesh_geometry(mesh)
 
 
 FAMILY = register(

@@ -4,7 +4,7 @@ import numpy as np
 import trimesh
 
 from graspsim.scene.objects.families import Family, register
-from graspsim.scene.objects.geometry import Geometry
+from graspsim.scene.objects.geometry import Geometry, mesh_geometry
 
 _PALETTE = ((0.95, 0.95, 0.92), (0.7, 0.5, 0.3), (0.3, 0.45, 0.7))
 
@@ -16,7 +16,7 @@ def build(radius: float, depth: float, wall: float) -> Geometry:
     profile = np.vstack([[0.0, 0.0], outer, inner, [0.0, wall]])
     profile[:, 1] = np.clip(profile[:, 1], 0.0, depth)
     mesh = trimesh.creation.revolve(profile, sections=40)
-    return Geometry((), mesh, mesh, decompose=mesh)
+    return mesh_geometry(mesh)
 
 
 FAMILY = register(

@@ -3,7 +3,7 @@
 import trimesh
 
 from graspsim.scene.objects.families import Family, register
-from graspsim.scene.objects.geometry import Geometry
+from graspsim.scene.objects.geometry import Geometry, mesh_geometry
 
 _PALETTE = ((0.85, 0.75, 0.55), (0.6, 0.6, 0.62), (0.9, 0.85, 0.3))
 
@@ -12,7 +12,7 @@ def build(outer_radius: float, inner_radius: float, width: float) -> Geometry:
     inner_radius = min(inner_radius, outer_radius - 0.006)  # at least a 6 mm wall of tape
     mesh = trimesh.creation.annulus(r_min=inner_radius, r_max=outer_radius, height=width, sections=40)
     mesh.apply_translation([0.0, 0.0, width / 2])
-    return Geometry((), mesh, mesh, decompose=mesh)
+    return mesh_geometry(mesh)
 
 
 FAMILY = register(
