@@ -12,6 +12,7 @@ Phases only measure.  What the measurements mean (held, lifted, struck) is grasp
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -44,7 +45,6 @@ class ExecutionContext:
     stop_n: float = math.inf  # the protective stop's threshold on the robot's net contact force, N
     physics_steps: int = 0  # steps taken: the execution's simulated time, whatever MuJoCo does to data.time
     _labels: dict[int, str] = field(default_factory=dict, repr=False)  # geom id -> what the stop names
-    _robot_bodies: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def dt_ctrl(self) -> float:
@@ -60,24 +60,34 @@ class ExecutionContext:
     def step(self, monitors: Sequence[Monitor] = ()) -> bool:
         """One control period of physics, one step at a time so the protective stop sees every step's force;
         False (and the reason in the Trace) when the state blew up or the stop halted the arm."""
-        scene = self.scene
         armed = math.isfinite(self.stop_n)
         for _ in range(self.cfg.control_period_steps):
-            mujoco.mj_step(scene.model, scene.data)
-            self.physics_steps += 1
+            self.physics_step()
             if not armed:
                 continue
             force = robot_net_force(self)
             self.trace.robot_force_n = max(self.trace.robot_force_n, force)
-            if force > self.stop_n and scene.unstable_reason() is None:
+            if force > self.stop_n and self.scene.unstable_reason() is None:
                 return self._protective_stop(force)
-        reason = scene.unstable_reason()
+        reason = self.scene.unstable_reason()
         if reason is not None:
             self.trace.unstable = reason
             return False
         for monitor in monitors:
             monitor(self)
         return True
+
+    def physics_step(self) -> None:
+        """One mj_step, counted and timed under the phase running (the Trace's `physics`: what `graspsim
+        bench` sets against the physics floor to find the harness's own cost)."""
+        scene = self.scene
+        t0 = time.perf_counter()
+        mujoco.mj_step(scene.model, scene.data)
+        elapsed = time.perf_counter() - t0
+        self.physics_steps += 1
+        tally = self.trace.physics.setdefault(self.trace.phase_reached, [0, 0.0])
+        tally[0] += 1
+        tally[1] += elapsed
 
     def _protective_stop(self, force: float) -> bool:
         """Halt the arm where it is (servo targets = the joints' present angles, the jaws keep theirs), let it
@@ -87,19 +97,10 @@ class ExecutionContext:
         trace.stop_force_n, trace.stop_touched, trace.stop_phase = force, pressed_on(self), trace.phase_reached
         d.ctrl[h.arm_actuators] = d.qpos[h.arm_qpos_adr]
         for _ in range(max(1, int(round(STOP_HALT_S / scene.model.opt.timestep)))):
-            mujoco.mj_step(scene.model, d)
-            self.physics_steps += 1
+            self.physics_step()
             trace.robot_force_n = max(trace.robot_force_n, robot_net_force(self))
         trace.unstable = scene.unstable_reason()
         return False
-
-    @property
-    def robot_bodies(self) -> np.ndarray:
-        """The bodies that carry the robot's geoms (looked up once per context)."""
-        if self._robot_bodies is None:
-            m = self.scene.model
-            self._robot_bodies = np.unique(m.geom_bodyid[np.nonzero(self.scene.is_robot)[0]])
-        return self._robot_bodies
 
     def label(self, geom: int) -> str:
         """What a geom is, in the record's words: "desk", an object's id, or the geom's (or its body's) name."""
@@ -141,13 +142,12 @@ def robot_net_force(ctx: ExecutionContext) -> float:
 
     The vector sum of the contact forces on the robot's bodies: what a wrist force sensor or a cobot's
     joint-torque estimate reads, so the jaws' squeeze on a held object cancels (as on a real arm) while
-    fingertips driven onto a box, or the arm onto the desk, add up.  MuJoCo's own sum (cfrc_ext, after
-    mj_rnePostConstraint) is the cheap way to it; robot-robot contacts cancel in it, as they should."""
-    scene, d = ctx.scene, ctx.scene.data
-    if d.ncon == 0:
-        return 0.0
-    mujoco.mj_rnePostConstraint(scene.model, d)
-    return float(np.linalg.norm(d.cfrc_ext[ctx.robot_bodies, 3:].sum(axis=0)))
+    fingertips driven onto a box, or the arm onto the desk, add up.  MuJoCo computes it inside the step: the
+    scene's contact sensor over the robot's subtree with reduce="netforce" (scene/tabletop.py), which equals
+    the sum of cfrc_ext over the robot's bodies after mj_rnePostConstraint to rounding (tests/test_physics.py)."""
+    adr = ctx.scene.robot_force_adr
+    fx, fy, fz = ctx.scene.data.sensordata[adr : adr + 3]
+    return math.sqrt(fx * fx + fy * fy + fz * fz)
 
 
 def pressed_on(ctx: ExecutionContext) -> str:
@@ -211,8 +211,9 @@ def path_duration(
 def measure_pre_close(ctx: ExecutionContext) -> None:
     """Before the jaws close: the robot's largest force on the table and on the target, and the target's slide."""
     scene, trace = ctx.scene, ctx.trace
-    trace.table_force_n = max(trace.table_force_n, scene.robot_contact_force(scene.table_geom))
-    trace.target_force_n = max(trace.target_force_n, scene.robot_contact_force(scene.target_geoms))
+    table, target = scene.robot_press_forces()
+    trace.table_force_n = max(trace.table_force_n, table)
+    trace.target_force_n = max(trace.target_force_n, target)
     assert ctx.rest_com is not None, "the execution did not record the target's rest position"
     push = float(np.linalg.norm(scene.target_com()[:2] - ctx.rest_com[:2]))
     trace.target_push_m = max(trace.target_push_m, push)

@@ -50,6 +50,7 @@ class Trace:
     hold_rise_m: list[float] = field(default_factory=list)  # the target's rise at every hold sample
     hold_contacts: list[tuple[bool, bool]] = field(default_factory=list)  # (left, right) jaw on it, per sample
     others_rise_m: dict[str, float] = field(default_factory=dict)  # every other object's rise at the hold's end
+    physics: dict[str, list] = field(default_factory=dict)  # phase -> [mj_steps, seconds inside mj_step]
     sim_time_s: float = 0.0  # simulated seconds of the execution: physics steps taken x the timestep, never < 0
     preshape_opening_m: float = float("nan")  # the opening the jaws were driven to before the descent
     # the robot's net contact force on everything else (desk, target, other objects), sampled every physics step

@@ -64,6 +64,7 @@ def _attempt(
     timer.start("reset")
     placement = rig.reset(seed, index)
     record["scenario"] = rig.describe(placement)
+    record["physics"] = {"reset": physics_entry(*rig.scene.settle_physics)}
     unstable = rig.scene.unstable_reason()
     if unstable is not None:  # the layout's settling blew up: this attempt's outcome, not a crash
         record["error"] = f"settling: {unstable}"
@@ -93,7 +94,13 @@ def _attempt(
     if family is not None and rig.scene.retarget_to_class_under(family, np.asarray(pose.position)):
         record["scenario"]["target"] = rig.scene.target.id  # the object of the class it went for
     trace = rig.executor.execute(pose, timer, hook)
+    record["physics"].update({phase: physics_entry(*tally) for phase, tally in trace.physics.items()})
     return judge(trace, rig.config.scoring)
+
+
+def physics_entry(steps: int, seconds: float) -> dict[str, Any]:
+    """A phase's physics in the record: steps taken and the wall seconds spent inside mj_step."""
+    return {"steps": int(steps), "mj_step_s": round(float(seconds), 6)}
 
 
 def jsonable(obj: Any) -> Any:

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import math
 import re
+import time
 from dataclasses import dataclass
 
 import mujoco
@@ -19,6 +21,7 @@ from graspsim.scene.tabletop import (
     DESK_MATERIAL,
     DESK_VISUAL_GEOM,
     FLASHLIGHT_NAME,
+    ROBOT_FORCE_SENSOR,
     RobotHandles,
     build_scene_mjcf,
     compile_mjcf,
@@ -37,6 +40,19 @@ _TABLE_TINT = ((0.9, 1.05), (0.9, 1.02), (0.88, 1.0))  # per-attempt multipliers
 # physics has diverged even where MuJoCo's own warnings (at 1e10) stay silent: a blown-up eraser left at 17 km/s
 # and was scored `slipped`, 1,852 m above the desk
 OBJECT_SPEED_LIMIT_M_S = 20.0
+_UNSTABLE_WARNINGS = np.array(
+    [
+        int(w)
+        for w in (
+            mujoco.mjtWarning.mjWARN_BADQACC,
+            mujoco.mjtWarning.mjWARN_BADQVEL,
+            mujoco.mjtWarning.mjWARN_BADQPOS,
+            mujoco.mjtWarning.mjWARN_CONTACTFULL,
+            mujoco.mjtWarning.mjWARN_CNSTRFULL,
+        )
+    ]
+)
+_LINEAR = np.arange(3)  # a free joint's linear velocity: its first three dofs
 
 
 @dataclass(frozen=True)
@@ -77,9 +93,14 @@ class Scene:
         # every layout runs MuJoCo's full implicit integrator (assets/scenes/tabletop.xml says why)
         self.handles = RobotHandles.find(self.model, self.robot)
         m = self.model
+        self.robot_force_adr = int(m.sensor_adr[m.sensor(ROBOT_FORCE_SENSOR).id])  # 3 values: the net force
         self._obj_body = np.array([m.body(object_name(o.id)).id for o in self.objects])
         self._obj_qadr = np.array([m.jnt_qposadr[m.joint(object_name(o.id)).id] for o in self.objects])
         self._obj_dofadr = np.array([m.jnt_dofadr[m.joint(object_name(o.id)).id] for o in self.objects])
+        self._obj_tree = m.body_treeid[self._obj_body].astype(int)
+        # parked objects sleep (MuJoCo skips a sleeping tree in every stage of a step): a step then costs what a
+        # scene holding only the objects in play costs, with bit-identical results for those (tests/test_physics.py)
+        m.opt.enableflags |= int(mujoco.mjtEnableBit.mjENBL_SLEEP)
         self._obj_geoms = [
             np.array([g for g in range(m.ngeom) if m.geom_bodyid[g] == b and _COLLISION_GEOM.search(m.geom(g).name)])
             for b in self._obj_body
@@ -98,6 +119,8 @@ class Scene:
         self.home_qpos = np.array(self.robot.home_qpos)
         self.target_index = 0
         self.active: list[int] = []
+        self._active_linear_dofs = np.zeros(0, dtype=int)  # the objects in play's linear velocity dofs
+        self.settle_physics = (0, 0.0)  # the last settling's mj_steps and seconds inside them
         ng = m.ngeom
         self.is_left = np.zeros(ng, bool)
         self.is_left[list(self.handles.left_geoms)] = True
@@ -176,6 +199,7 @@ class Scene:
             d.qpos[adr + 3 : adr + 7] = (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2))
             out.append(PlacedObject(object_id, float(x), float(y), float(yaw)))
         self._set_target(self.active[0])
+        self._active_linear_dofs = (self._obj_dofadr[self.active][:, None] + _LINEAR).ravel()
         h = self.handles
         d.qpos[h.arm_qpos_adr] = self.home_qpos
         d.ctrl[h.arm_actuators] = self.home_qpos
@@ -183,18 +207,34 @@ class Scene:
         d.ctrl[h.jaw_actuator] = 0.0
         self._restore_nominal()
         mujoco.mj_forward(m, d)
+        self._sleep_parked()
         return out
+
+    def _sleep_parked(self) -> None:
+        """Put every parked object to sleep and keep the objects in play awake whatever they do.
+
+        An object in play never sleeps (policy "never"), so its physics is exactly that of a scene without
+        sleeping; a parked one is put to sleep by hand (each tree its own sleep cycle) and, floating with no
+        collisions, nothing ever wakes it.  mj_resetData wakes every tree, so each placement does this again."""
+        m, d = self.model, self.data
+        parked = np.setdiff1d(np.arange(len(self.objects)), self.active)
+        m.tree_sleep_policy[self._obj_tree[parked]] = int(mujoco.mjtSleepPolicy.mjSLEEP_ALLOWED)
+        m.tree_sleep_policy[self._obj_tree[self.active]] = int(mujoco.mjtSleepPolicy.mjSLEEP_NEVER)
+        d.tree_asleep[self._obj_tree[parked]] = self._obj_tree[parked]
 
     def _settle(self, seconds: float | None = None, substeps: int = 1) -> None:
         """Step the physics for `seconds`; `substeps` > 1 divides the timestep for violent phases (a pile
         of objects landing on one another), then restores it."""
         seconds = self.config.scene.settle_s if seconds is None else seconds
         dt = self.model.opt.timestep
+        steps = int(round(seconds / dt)) * substeps
         self.model.opt.timestep = dt / substeps
+        t0 = time.perf_counter()
         try:
-            mujoco.mj_step(self.model, self.data, nstep=int(round(seconds / dt)) * substeps)
+            mujoco.mj_step(self.model, self.data, nstep=steps)
         finally:
             self.model.opt.timestep = dt
+        self.settle_physics = (steps, time.perf_counter() - t0)
 
     def randomise(self, rng: np.random.Generator) -> None:
         """Colour, mass and friction of the active objects within their set's ranges; the table's tint."""
@@ -309,21 +349,30 @@ class Scene:
         other = np.where(first_is_target, g[:, 1], g[:, 0])[with_target]
         return bool(self.is_left[other].any()), bool(self.is_right[other].any())
 
-    def robot_contact_force(self, geoms: int | np.ndarray) -> float:
-        """Largest normal force between any robot geom and the given geom(s) (the table, the target) now."""
+    def robot_press_forces(self) -> tuple[float, float]:
+        """The largest normal force between any robot geom and the desk, and the target, now: what the phases
+        before the close monitor every control period, in one pass over the contacts (none: no robot contact)."""
         d = self.data
         if d.ncon == 0:
-            return 0.0
-        mask = np.zeros(self.model.ngeom, bool)
-        mask[geoms] = True
+            return 0.0, 0.0
         g = d.contact.geom[: d.ncon]
-        pairs = (mask[g[:, 0]] & self.is_robot[g[:, 1]]) | (mask[g[:, 1]] & self.is_robot[g[:, 0]])
+        first_robot, second_robot = self.is_robot[g[:, 0]], self.is_robot[g[:, 1]]
+        other = np.where(first_robot, g[:, 1], g[:, 0])
+        with_robot = np.nonzero(first_robot != second_robot)[0]
+        if with_robot.size == 0:
+            return 0.0, 0.0
         force = np.zeros(6)
-        worst = 0.0
-        for i in np.nonzero(pairs)[0]:
+        table = target = 0.0
+        for i in with_robot:
+            geom = other[i]
+            if geom != self.table_geom and not self.is_target[geom]:
+                continue
             mujoco.mj_contactForce(self.model, d, int(i), force)
-            worst = max(worst, abs(float(force[0])))
-        return worst
+            if geom == self.table_geom:
+                table = max(table, abs(float(force[0])))
+            else:
+                target = max(target, abs(float(force[0])))
+        return table, target
 
     def jaw_opening(self) -> float:
         """Distance between the pads (both jaws' travel)."""
@@ -331,23 +380,22 @@ class Scene:
 
     def unstable_reason(self) -> str | None:
         """Why the physics can no longer be trusted (a non-finite state, a MuJoCo warning, an object flying
-        faster than anything in an attempt can throw it), or None."""
+        faster than anything in an attempt can throw it), or None.
+
+        Called every control period, so it reads MuJoCo's arrays whole: the warning counters at once, the
+        speeds of the objects in play only (a parked object sleeps: its velocity is zero)."""
         d = self.data
-        if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
+        if not math.isfinite(float(d.qpos.sum()) + float(d.qvel.sum())):  # a NaN or an infinity anywhere
             return "non-finite state"
-        for warning in (
-            mujoco.mjtWarning.mjWARN_BADQACC,
-            mujoco.mjtWarning.mjWARN_BADQVEL,
-            mujoco.mjtWarning.mjWARN_BADQPOS,
-            mujoco.mjtWarning.mjWARN_CONTACTFULL,
-            mujoco.mjtWarning.mjWARN_CNSTRFULL,
-        ):
-            if d.warning[int(warning)].number > 0:
-                return f"MuJoCo warning {warning.name}"
-        speeds = np.linalg.norm(d.qvel[self._obj_dofadr[:, None] + np.arange(3)], axis=1)
-        if speeds.max() > OBJECT_SPEED_LIMIT_M_S:
-            k = int(speeds.argmax())
-            return f"{self.objects[k].id} moving at {speeds[k]:.0f} m/s (over {OBJECT_SPEED_LIMIT_M_S:.0f})"
+        raised = d.warning.number[_UNSTABLE_WARNINGS]
+        if raised.any():
+            return f"MuJoCo warning {mujoco.mjtWarning(int(_UNSTABLE_WARNINGS[int(np.argmax(raised > 0))])).name}"
+        linear = d.qvel[self._active_linear_dofs]
+        if float(np.dot(linear, linear)) > OBJECT_SPEED_LIMIT_M_S**2:  # some object is over: find which
+            speeds = np.linalg.norm(linear.reshape(-1, 3), axis=1)
+            if speeds.max() > OBJECT_SPEED_LIMIT_M_S:
+                k = self.active[int(speeds.argmax())]
+                return f"{self.objects[k].id} moving at {speeds.max():.0f} m/s (over {OBJECT_SPEED_LIMIT_M_S:.0f})"
         return None
 
 

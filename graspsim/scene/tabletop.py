@@ -162,6 +162,9 @@ def _add_camera(root: mjcf.RootElement, robot_model: mjcf.RootElement, camera: C
         raise ValueError(f"mount must be one of {MOUNTS}, got {mount!r}")
 
 
+ROBOT_FORCE_SENSOR = "robot_net_contact_force"
+
+
 def build_scene_mjcf(
     robot: RobotSpec, objects: tuple[ObjectSpec, ...], camera: CameraSpec, mount: str, grip_force_n: float
 ) -> mjcf.RootElement:
@@ -170,6 +173,10 @@ def build_scene_mjcf(
     robot_model = _mount_robot(root, robot, grip_force_n)
     _add_camera(root, robot_model, camera, mount)
     add_objects(root, objects)
+    # the protective stop's reading, computed inside mj_step: the net contact force of everything else on the
+    # robot (the vector sum over its bodies, so the jaws' squeeze on a held object cancels, as on a real arm)
+    base = next(child for child in robot_model.worldbody.all_children() if child.tag == "body")
+    root.sensor.add("contact", name=ROBOT_FORCE_SENSOR, subtree1=base, data="force", reduce="netforce")
     return root
 
 
