@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import re
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import mujoco
@@ -76,13 +77,17 @@ class Placement:
 class Scene:
     """MjModel + MjData for one (robot, object set, camera), with handles and per-attempt reset."""
 
-    def __init__(self, config: AttemptConfig) -> None:
+    def __init__(self, config: AttemptConfig, object_ids: Sequence[str] | None = None) -> None:
+        """object_ids: compile only these objects of the set (`graspsim bench`'s physics floor: the robot, the
+        gripper and the one object an attempt is about); None: the whole set, as every protocol does."""
         self.config = config
         self.robot = get_robot(config.scene.robot)
         self.camera_spec = get_camera(config.sensor.camera)
         self.mount = config.sensor.mount or self.camera_spec.mount
         self.objects: tuple[ObjectSpec, ...] = load_object_set(config.scene.objects)
         check_against_objects(config, self.objects)  # a Python caller gets the CLI's SpecError, before compiling
+        if object_ids is not None:
+            self.objects = _only(self.objects, object_ids, config.scene.objects)
         root = build_scene_mjcf(self.robot, self.objects, self.camera_spec, self.mount, config.execution.grip_force_n)
         self.model = compile_mjcf(root)
         self.data = mujoco.MjData(self.model)
@@ -397,6 +402,15 @@ class Scene:
                 k = self.active[int(speeds.argmax())]
                 return f"{self.objects[k].id} moving at {speeds.max():.0f} m/s (over {OBJECT_SPEED_LIMIT_M_S:.0f})"
         return None
+
+
+def _only(objects: tuple[ObjectSpec, ...], object_ids: Sequence[str], set_name: str) -> tuple[ObjectSpec, ...]:
+    """The named objects of a set, in the set's order; an id the set lacks is a KeyError naming it."""
+    known = {o.id for o in objects}
+    missing = [i for i in object_ids if i not in known]
+    if missing or not object_ids:
+        raise KeyError(f"object(s) {missing or list(object_ids)} not in set {set_name!r}")
+    return tuple(o for o in objects if o.id in set(object_ids))
 
 
 def footprint_distance(vertices: np.ndarray, point: np.ndarray) -> float:
