@@ -2,8 +2,9 @@
 
     python experiments/bench_render.py [--repeats 30]
 
-Prints the median milliseconds of: RGB render, depth render, colour sensor model, depth noise model, for each
-camera preset at its native size and at 224 x 224 (same lens, intrinsics scaled).
+Prints the median milliseconds of: RGB render, depth render, colour sensor model, depth noise model (and
+the two models together), for each camera preset at its native size and at 224 x 224 (same lens, intrinsics
+scaled), on the scene's first attempt under normal light.
 """
 
 from __future__ import annotations
@@ -40,7 +41,8 @@ def main() -> None:
     scene = Scene(AttemptConfig())
     scene.reset(attempt_rng(0, 0), 0)
     rng = np.random.default_rng(0)
-    print(f"{'camera':<22}{'size':>10}{'rgb ms':>9}{'depth ms':>10}{'colour model':>14}{'depth noise':>13}{'total':>8}")
+    header = f"{'camera':<22}{'size':>10}{'rgb ms':>9}{'depth ms':>10}{'colour model':>14}{'depth noise':>13}"
+    print(f"{header}{'models':>8}{'total':>8}")
     for spec in CAMERAS.values():
         for size in (None, 224):
             s = spec if size is None else spec.resized(size, size)
@@ -54,9 +56,12 @@ def main() -> None:
             noise = DepthNoiseModel(s.depth_model, s.fx, s.baseline_m or 0.05)
             t_colour = median_ms(lambda c=colour, x=rgb: c.apply(x, rng), args.repeats)
             t_noise = median_ms(lambda n=noise, x=depth, K=s.K: n.apply(x, K, rng), args.repeats)
-            total = t_rgb + t_depth + t_colour + t_noise
-            print(f"{spec.name:<22}{f'{s.width}x{s.height}':>10}{t_rgb:>9.1f}{t_depth:>10.1f}{t_colour:>14.1f}"
-                  f"{t_noise:>13.1f}{total:>8.1f}")
+            models = t_colour + t_noise
+            total = t_rgb + t_depth + models
+            print(
+                f"{spec.name:<22}{f'{s.width}x{s.height}':>10}{t_rgb:>9.1f}{t_depth:>10.1f}{t_colour:>14.1f}"
+                f"{t_noise:>13.1f}{models:>8.1f}{total:>8.1f}"
+            )
             cam.close()
 
 
