@@ -145,6 +145,7 @@ class MapNetworkPolicy:
         input_source: str = "the caller",
     ) -> None:
         self.needs = images_needed(input_kind)  # raises for an unknown kind
+        self.inputs = input_kind  # the images the Rig renders for it (a depth network gets no RGB render)
         self.module = _in_eval_mode(module)
         if rgb_centred is None:
             rgb_centred = bool(getattr(module, "graspsim_rgb_centred", True))

@@ -214,8 +214,30 @@ def load_policy(ref: PolicyRef) -> Policy:
     return policy
 
 
+INPUT_IMAGES: dict[str, frozenset[str]] = {  # a policy's `inputs` -> the image names it adds to its needs
+    "rgb": frozenset({"rgb"}),  # depth comes too: the harness reads it to place the grasp
+    "depth": frozenset({"depth"}),
+    "rgbd": frozenset({"rgb", "depth"}),
+}
+DEFAULT_INPUTS = "rgbd"  # a policy that declares no `inputs` gets both images, as every policy did before
+
+
+def policy_inputs(policy: object) -> str:
+    """The images a policy reads: its optional `inputs` attribute ("rgb", "depth" or "rgbd"), else "rgbd".
+
+    A "depth" policy's observations have rgb None (no colour pass, no colour model); an "rgb" policy's carry
+    depth as an "rgbd" one's do, noise included, since the harness places its grasp from that depth."""
+    inputs = getattr(policy, "inputs", None) or DEFAULT_INPUTS
+    if not isinstance(inputs, str) or inputs not in INPUT_IMAGES:
+        name = getattr(policy, "name", type(policy).__name__)
+        raise PolicyError(f"policy {name!r}: inputs must be one of {', '.join(INPUT_IMAGES)}, got {inputs!r}")
+    return inputs
+
+
 def policy_needs(policy: object) -> frozenset[str]:
-    return frozenset(getattr(policy, "needs", ()) or ())
+    """What the policy's observations must carry: its declared `needs` and the images of its `inputs`, so the
+    Rig renders and senses only those (a depth-only policy gets no RGB render and no colour model)."""
+    return frozenset(getattr(policy, "needs", ()) or ()) | INPUT_IMAGES[policy_inputs(policy)]
 
 
 # ---- network files: TorchScript (.pt) and torch.export programs (.pt2) ---------------------------------------

@@ -22,10 +22,10 @@ import numpy as np
 from graspsim.config import AttemptConfig
 from graspsim.errors import PolicyError
 from graspsim.grasp import GraspPrediction, describe_return
-from graspsim.policy import KIND_OF_CHANNELS, policy_needs
+from graspsim.policy import KIND_OF_CHANNELS, policy_inputs, policy_needs
 from graspsim.scene.layout import target_class
 from graspsim.sensors.camera import CameraSpec, get_camera
-from graspsim.sensors.observation import Light, Observation
+from graspsim.sensors.observation import Light, Observation, carries_rgb
 from graspsim.world import DESK_TOP_Z, FIXED_CAMERA_POS, WRIST_OBSERVATION_CAMERA_POS, work_area_px
 
 PREDICT_CONTRACT = "predict(obs) must return a GraspPrediction or a list of them, best first (DESIGN.md section 3)"
@@ -90,12 +90,18 @@ def _probe_images(T: np.ndarray, spec: CameraSpec) -> tuple[np.ndarray, np.ndarr
 
 def probe_observation(config: AttemptConfig, needs: frozenset[str] = frozenset()) -> Observation:
     """What a policy would see of a one-box desk through the protocol's camera, with the meta a real attempt
-    carries (rng_seed, gain, workspace_px) and the extras `needs` asks for, consistent with the box."""
+    carries (rng_seed, gain, workspace_px) and the extras `needs` asks for, consistent with the box.  Where
+    needs names depth and not rgb (a depth-only policy), rgb is None and there is no gain, as in its attempts,
+    so a policy that reads the RGB it declared it does not read fails here, not in every attempt."""
     spec = get_camera(config.sensor.camera)
     T = camera_pose(config, spec)
     rgb, depth, box = _probe_images(T, spec)
     light = Light(config.scene.light, config.scene.light_scale)
-    obs = Observation(rgb=rgb, depth=depth, K=spec.K, T_world_cam=T, light=light, meta={"rng_seed": 0, "gain": 1.0})
+    meta: dict[str, Any] = {"rng_seed": 0, "gain": 1.0}
+    if not carries_rgb(needs):
+        rgb = None
+        del meta["gain"]
+    obs = Observation(rgb=rgb, depth=depth, K=spec.K, T_world_cam=T, light=light, meta=meta)
     obs.meta["workspace_px"] = work_area_px(obs)
     family = target_class(config.scene.target_rule) or "box"  # the box stands in for the class asked for
     if "target_class" in needs or target_class(config.scene.target_rule):
@@ -121,12 +127,18 @@ def _check_needs(policy: object, spec: str) -> frozenset[str]:
     needs = getattr(policy, "needs", ()) or ()
     if isinstance(needs, str):
         raise PolicyError(f"--policy {spec!r}: needs must be a set of names such as {{'mask'}}, got str {needs!r}")
-    unknown = sorted(set(policy_needs(policy)) - KNOWN_NEEDS)
+    unknown = sorted(set(needs) - KNOWN_NEEDS)
     if unknown:
         raise PolicyError(
             f"--policy {spec!r}: needs names {unknown[0]!r}, which no observation carries;"
             f" known: {', '.join(sorted(KNOWN_NEEDS))}"
         )
+    try:
+        inputs = policy_inputs(policy)
+    except PolicyError as exc:
+        raise PolicyError(f"--policy {spec!r}: {exc}") from None
+    if inputs == "depth" and "rgb" in needs:
+        raise PolicyError(f"--policy {spec!r}: needs names 'rgb' but inputs is 'depth', which renders no RGB")
     return policy_needs(policy)
 
 

@@ -42,6 +42,7 @@ class OraclePolicy:
 
     name = "oracle"
     needs = frozenset({"ground_truth"})
+    inputs = "depth"  # the surface under the grasp centre comes from depth; no RGB is rendered for it
 
     def __init__(self, margin_m: float = 0.02, angle_steps: int = 180) -> None:
         self.margin_m = margin_m
@@ -97,6 +98,7 @@ class RandomPolicy:
     """Uniform centre over the table area in the image, uniform angle, uniform opening up to the maximum."""
 
     name = "random"
+    inputs = "depth"  # the table's depth sets the width scale; no RGB is rendered for it
 
     def __init__(self, max_opening_m: float | None = None) -> None:
         self.max_opening_m = gripper_max_opening_m() if max_opening_m is None else max_opening_m

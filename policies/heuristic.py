@@ -45,6 +45,7 @@ def fit_plane_ransac(points: np.ndarray, rng: np.random.Generator, iters: int, t
 class PrincipalAxisPolicy:
     name = "heuristic"
     needs = frozenset({"depth"})
+    inputs = "depth"  # no RGB is rendered for it
 
     def __init__(
         self, height_threshold_m: float = 0.008, min_blob_px: int = 40, margin_m: float = 0.02,

@@ -36,6 +36,7 @@ class GridRegressionPolicy:
         h_max: float | None = None,
     ) -> None:
         self.needs = images_needed(input_kind)  # raises for an unknown kind
+        self.inputs = input_kind  # the images the Rig renders for it
         if top_k < 1:
             raise ValueError(f"top_k must be at least 1, got {top_k}")
         self.module = module.eval()

@@ -432,6 +432,8 @@ class Prepared:
 class TargetGraspPolicy:
     """Grasp an object of meta['target_class']: class mask, K-means instance, masked DrGNet (Algorithm 1)."""
 
+    inputs = "rgbd"  # the segmenter and the K-means point cloud read colour, DrGNet gray + depth
+
     def __init__(
         self,
         grasp_net: torch.nn.Module,

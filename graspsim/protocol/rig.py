@@ -9,8 +9,10 @@ built once per worker (compiling is the slow part) and then reset per attempt by
 
 An observation is a pure function of (config, seed, index, needs): the scene is laid out from
 attempt_rng(seed, index), the policy's seed is that stream's next draw, and sensor noise comes from
-sensor_streams(seed, index), one stream per stage of the sensor pipeline.  `capture()` renders whatever the
-scene holds now, for tools that place objects themselves.
+sensor_streams(seed, index), one stream per stage of the sensor pipeline.  `needs` may name the images
+("depth" alone: no RGB is rendered, Observation.rgb is None); the depth of (seed, index) is the same bits
+whichever images were asked for.  `capture()` renders whatever the scene holds now, for tools that place
+objects themselves.
 """
 
 from __future__ import annotations
@@ -19,6 +21,8 @@ import dataclasses
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
+
 from graspsim.config import AttemptConfig
 from graspsim.control.execute import Executor
 from graspsim.control.ik import IKSolver
@@ -26,8 +30,8 @@ from graspsim.control.phases import Phase
 from graspsim.protocol.seeds import attempt_rng, policy_seed, sensor_streams
 from graspsim.scene.layout import target_class
 from graspsim.scene.scene import Placement, Scene
-from graspsim.sensors.camera import RGBDCamera
-from graspsim.sensors.observation import Light, Observation
+from graspsim.sensors.camera import Frames, RGBDCamera, camera_pose_opencv
+from graspsim.sensors.observation import Light, Observation, carries_rgb
 from graspsim.sensors.pipeline import SensorPipeline
 from graspsim.sensors.streams import NoiseStreams
 from graspsim.world import work_area_px
@@ -38,9 +42,12 @@ NEEDS = frozenset({"mask", "ground_truth", "target_class"})  # the extras an obs
 class Rig:
     """Scene, camera, sensor pipeline, IK and executor for one AttemptConfig, built once."""
 
-    def __init__(self, config: AttemptConfig, phases: Sequence[Phase] | None = None) -> None:
+    def __init__(
+        self, config: AttemptConfig, phases: Sequence[Phase] | None = None, object_ids: Sequence[str] | None = None
+    ) -> None:
+        """object_ids: compile only these objects of the set (Scene's argument; for the physics floor)."""
         self.config = config
-        self.scene = Scene(config)
+        self.scene = Scene(config, object_ids)
         self.camera = RGBDCamera(self.scene.model, self.scene.camera_name, self.scene.camera_spec)
         self.sensor = SensorPipeline(self.scene.camera_spec, config.sensor)
         self.ik = IKSolver(self.scene.robot, config.execution)
@@ -81,7 +88,8 @@ class Rig:
         """What a policy sees in attempt (seed, index), whatever the scene held before: reset, then capture.
 
         needs: "mask" adds the instance mask and its classes, "ground_truth" the target's true geometry,
-        "target_class" the class asked for.  light: capture under another light (the Rig's is restored)."""
+        "target_class" the class asked for; "depth" without "rgb" renders no RGB (policy_needs names the images
+        of a policy's `inputs`).  light: capture under another light (the Rig's is restored)."""
         self.reset(seed, index)
         return self.capture_attempt(needs, light)
 
@@ -133,29 +141,49 @@ class Rig:
         light: Light | None = None,
     ) -> Observation:
         """Render the scene as it is now (for tools that placed objects themselves) and pass it through the
-        sensor pipeline, its noise from `noise` (default: attempt (0, 0)'s streams, fixed)."""
+        sensor pipeline, its noise from `noise` (default: attempt (0, 0)'s streams, fixed).
+
+        needs may name the images too ("rgb", "depth": what policy_needs adds from a policy's `inputs`); only
+        those are rendered and sensed, so a depth-only policy pays for no colour pass and no colour model.  Depth
+        is always there (the harness reads it to place the grasp); a needs set naming no image gets both."""
         noise = noise if noise is not None else sensor_streams(0, 0)
         light = light or self.light
-        if light != self.light:
+        frames = self._render(needs, light)
+        rgb, depth, gain = self.sensor.process(frames.rgb, frames.depth, self.camera.spec.K, noise)
+        data = self.scene.data
+        T_world_cam = camera_pose_opencv(self.scene.model, data, self.camera.camera_id)
+        obs = Observation(rgb, depth, self.camera.spec.K, T_world_cam, light, meta={"rng_seed": rng_seed})
+        if gain is not None:  # a depth-only capture has no colour sensor, so no gain
+            obs.meta["gain"] = gain
+        obs.meta["workspace_px"] = self.workspace_px(obs)
+        return self._add_extras(obs, needs, frames.segmentation)
+
+    def _render(self, needs: frozenset[str], light: Light) -> Frames:
+        """The ideal images `needs` asks for, in as few passes as the camera can (one for RGB-D, one for depth
+        alone, a second for the mask); only the colour pass sees the light, so only it switches the light."""
+        rgb = carries_rgb(needs)
+        relit = rgb and light != self.light
+        if relit:
             self.scene.lights.apply(light)
         try:
-            ideal = self.camera.capture(self.scene.data, light, {"rng_seed": rng_seed})
+            return self.camera.render(self.scene.data, rgb=rgb, depth=True, segmentation="mask" in needs)
         finally:
-            if light != self.light:
+            if relit:
                 self.scene.lights.apply(self.light)
-        rgb, depth, gain = self.sensor.process(ideal.rgb, ideal.depth, ideal.K, noise)
-        obs = dataclasses.replace(ideal, rgb=rgb, depth=depth)
-        obs.meta["gain"] = gain
-        obs.meta["workspace_px"] = self.workspace_px(obs)
-        return self._add_extras(obs, needs)
 
-    def _add_extras(self, obs: Observation, needs: frozenset[str]) -> Observation:
+    def _add_extras(
+        self, obs: Observation, needs: frozenset[str], segmentation: np.ndarray | None = None
+    ) -> Observation:
+        """The extras `needs` asks for; the mask from `segmentation` when the capture rendered it, else rendered
+        now."""
         scene = self.scene
         family = self.requested_class(needs)
         if family is not None:  # the policy is told which class to grasp
             obs.meta["target_class"] = family
         if "mask" in needs:
-            mask, classes = scene.instance_mask(self.camera.render_segmentation(scene.data))
+            if segmentation is None:
+                segmentation = self.camera.render_segmentation(scene.data)
+            mask, classes = scene.instance_mask(segmentation)
             obs = dataclasses.replace(obs, mask=mask)
             obs.meta["instance_classes"] = classes
         if "ground_truth" in needs:

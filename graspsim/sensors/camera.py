@@ -1,4 +1,4 @@
-"""Camera presets, their MJCF intrinsics, and RGB-D capture with mujoco.Renderer (headless through EGL).
+"""Camera presets, their MJCF intrinsics, and RGB-D capture from one MuJoCo render context (headless, EGL).
 
 A preset gives resolution and pinhole intrinsics (fx, fy, cx, cy in pixel-index coordinates, where pixel i
 covers [i - 0.5, i + 0.5]).  The MJCF camera is set from them with `resolution`, `focalpixel`,
@@ -8,10 +8,13 @@ registered to depth: one K serves both images, as the aligned streams of these s
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
+from mujoco.gl_context import GLContext
 
 from graspsim.sensors.observation import Light, Observation
 
@@ -57,13 +60,16 @@ class CameraSpec:
     def resized(self, width: int, height: int) -> CameraSpec:
         """The same lens at another resolution (intrinsics scaled), e.g. 224 x 224 for a network."""
         sx, sy = width / self.width, height / self.height
+        # fmt: off
         return CameraSpec(
             f"{self.name}@{width}x{height}", width, height, self.fx * sx, self.fy * sy,
             (self.cx + 0.5) * sx - 0.5, (self.cy + 0.5) * sy - 0.5, self.min_depth_m, self.max_depth_m,
             self.depth_model, self.mount, self.description, self.baseline_m,
         )
+        # fmt: on
 
 
+# fmt: off
 CAMERAS: dict[str, CameraSpec] = {
     c.name: c
     for c in (
@@ -85,6 +91,7 @@ CAMERAS: dict[str, CameraSpec] = {
                    "Microsoft Kinect v2-like ToF RGB-D, overhead"),
     )
 }
+# fmt: on
 
 
 def get_camera(name: str) -> CameraSpec:
@@ -103,47 +110,149 @@ def camera_pose_opencv(model: mujoco.MjModel, data: mujoco.MjData, camera_id: in
     return T
 
 
-class RGBDCamera:
-    """Renders aligned RGB and metric depth from one named MJCF camera (ideal images: no sensor effects)."""
+class Frames(NamedTuple):
+    """One render's ideal images, each None where it was not asked for.
 
-    def __init__(self, model: mujoco.MjModel, camera_name: str, spec: CameraSpec) -> None:
+    rgb: uint8 (H, W, 3).  depth: float32 (H, W) metres along the optical axis, 0 outside the camera's working
+    range.  segmentation: int32 (H, W) geom id per pixel, -1 where no geom is seen."""
+
+    rgb: np.ndarray | None
+    depth: np.ndarray | None
+    segmentation: np.ndarray | None
+
+
+class RGBDCamera:
+    """Renders aligned RGB, metric depth and segmentation from one named MJCF camera (ideal images).
+
+    It owns its GL context and MuJoCo render context (no mujoco.Renderer, which reads one buffer per render), and
+    draws at most two passes per capture:
+
+    - the colour pass (lit, textured, shadowed; multisampled when the model's offsamples > 0) gives RGB, and,
+      when the model does not multisample, the depth buffer of the same draw;
+    - the segment pass (flat id colours, no lighting, never multisampled: the pass mujoco.Renderer draws for
+      both its depth and its segmentation images) gives depth and segmentation together.
+
+    A single-sample depth buffer holds each pixel centre's depth, which is what the segment pass holds, so RGB-D
+    is one colour pass (when offsamples = 0), depth alone one segment pass, and a mask adds the segment pass.
+    With multisampling the depth buffer holds one sample's depth, not the pixel centre's, so depth then comes
+    from the segment pass: images are the same either way, only the pass count differs.  Depth is linearised
+    exactly as mujoco.Renderer does (reversed Z, near and far planes from the model's extent, float64).
+    """
+
+    def __init__(self, model: mujoco.MjModel, camera_name: str, spec: CameraSpec, max_geom: int = 10000) -> None:
         self.model = model
         self.spec = spec
         self.camera_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera_name)
         if self.camera_id < 0:
             raise KeyError(f"the scene has no camera named {camera_name!r}")
-        self._renderer = mujoco.Renderer(model, height=spec.height, width=spec.width)
+        if spec.width > model.vis.global_.offwidth or spec.height > model.vis.global_.offheight:
+            raise ValueError(
+                f"camera {spec.name} is {spec.width}x{spec.height}, larger than the model's offscreen buffer"
+                f" {model.vis.global_.offwidth}x{model.vis.global_.offheight} (<visual><global offwidth offheight>)"
+            )
+        self._context: mujoco.MjrContext | None = None
+        self._gl = GLContext(spec.width, spec.height)
+        self._gl.make_current()
+        self._context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150.value)
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN.value, self._context)
+        self._context.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR  # reversed Z, as mujoco.Renderer reads it
+        self._scene = mujoco.MjvScene(model, maxgeom=max_geom)
+        self._option = mujoco.MjvOption()
+        self._view = mujoco.MjvCamera()
+        self._view.type = mujoco.mjtCamera.mjCAMERA_FIXED
+        self._view.fixedcamid = self.camera_id
+        self._rect = mujoco.MjrRect(0, 0, spec.width, spec.height)
+        # what mjr_readPixels writes into (bottom row first): allocated once, flipped into each image
+        self._colour_buffer = np.empty((spec.height, spec.width, 3), dtype=np.uint8)
+        self._depth_buffer = np.empty((spec.height, spec.width), dtype=np.float32)
 
-    def render_rgb(self, data: mujoco.MjData) -> np.ndarray:
-        self._renderer.update_scene(data, camera=self.camera_id)
-        return self._renderer.render().copy()
+    @property
+    def depth_from_colour_pass(self) -> bool:
+        """Whether the colour pass's depth buffer is the pixel-centre depth: its buffer is not multisampled (the
+        render context's samples, fixed when it was made from the model's offsamples)."""
+        return self._context is not None and int(self._context.offSamples) == 0
 
-    def render_depth(self, data: mujoco.MjData) -> np.ndarray:
-        self._renderer.enable_depth_rendering()
-        try:
-            self._renderer.update_scene(data, camera=self.camera_id)
-            depth = self._renderer.render().astype(np.float32)
-        finally:
-            self._renderer.disable_depth_rendering()
+    def render(self, data: mujoco.MjData, rgb: bool = True, depth: bool = True, segmentation: bool = False) -> Frames:
+        """The images asked for, from as few passes as give them exactly (see the class docstring)."""
+        if self._context is None:
+            raise RuntimeError("the camera is closed")
+        mujoco.mjv_updateScene(
+            self.model, data, self._option, None, self._view, mujoco.mjtCatBit.mjCAT_ALL.value, self._scene
+        )
+        self._gl.make_current()
+        colour = metric = ids = None
+        if rgb:
+            with_depth = depth and self.depth_from_colour_pass
+            self._draw(segment=False)
+            self._read(colour=True, depth=with_depth)
+            colour = self._colour_buffer[::-1].copy()
+            if with_depth:
+                metric, depth = self._metric_depth(), False
+        if depth or segmentation:
+            self._draw(segment=True)
+            self._read(colour=segmentation, depth=depth)
+            if depth:
+                metric = self._metric_depth()
+            if segmentation:
+                ids = self._segment_ids()
+        return Frames(colour, metric, ids)
+
+    def _draw(self, segment: bool) -> None:
+        """One pass of the updated scene; the segment pass draws each geom in its id colour, unlit."""
+        self._scene.flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = segment
+        self._scene.flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = segment
+        mujoco.mjr_render(self._rect, self._scene, self._context)
+
+    def _read(self, colour: bool, depth: bool) -> None:
+        """Read the drawn pass's colour and/or depth buffer into the preallocated buffers, in one call."""
+        colour_buffer = self._colour_buffer if colour else None
+        mujoco.mjr_readPixels(colour_buffer, self._depth_buffer if depth else None, self._rect, self._context)
+
+    def _metric_depth(self) -> np.ndarray:
+        """The depth buffer as metres, mujoco.Renderer's arithmetic to the bit, 0 outside the working range."""
+        extent = self.model.stat.extent
+        znear = np.float32(self.model.vis.map.znear * extent)
+        zfar = np.float32(self.model.vis.map.zfar * extent)
+        z = self._depth_buffer[::-1]
+        if self._scene.camera[0].orthographic:
+            metres = zfar - z.astype(np.float64) * (zfar - znear)
+        else:
+            # glFrustum's coefficients in float32, turned by reversed Z, then undone in float64
+            c_coef = np.float32(-0.5) * (-(zfar + znear) / (zfar - znear)) - np.float32(0.5)
+            d_coef = np.float32(-0.5) * (-(np.float32(2) * zfar * znear) / (zfar - znear))
+            metres = np.add(z, c_coef, dtype=np.float64)
+            np.divide(d_coef, metres, out=metres)
+        depth = metres.astype(np.float32)
         depth[(depth < self.spec.min_depth_m) | (depth > self.spec.max_depth_m)] = 0.0
         return depth
 
+    def _segment_ids(self) -> np.ndarray:
+        """Per-pixel geom id from the segment pass's id colours (-1: background, or a non-geom object)."""
+        colour = self._colour_buffer[::-1].astype(np.int32)
+        segment = colour[..., 0] | (colour[..., 1] << 8) | (colour[..., 2] << 16)  # segid + 1; 0 = background
+        lookup = np.full(self._scene.ngeom + 1, -1, dtype=np.int32)
+        geom_type = int(mujoco.mjtObj.mjOBJ_GEOM)
+        for geom in self._scene.geoms[: self._scene.ngeom]:
+            if geom.segid != -1 and geom.objtype == geom_type:
+                lookup[geom.segid + 1] = geom.objid
+        return lookup[segment]
+
+    def render_rgb(self, data: mujoco.MjData) -> np.ndarray:
+        return self.render(data, rgb=True, depth=False).rgb
+
+    def render_depth(self, data: mujoco.MjData) -> np.ndarray:
+        return self.render(data, rgb=False, depth=True).depth
+
     def render_segmentation(self, data: mujoco.MjData) -> np.ndarray:
         """Per-pixel geom id (-1 for background)."""
-        self._renderer.enable_segmentation_rendering()
-        try:
-            self._renderer.update_scene(data, camera=self.camera_id)
-            seg = self._renderer.render()
-        finally:
-            self._renderer.disable_segmentation_rendering()
-        ids = seg[..., 0].astype(np.int32)
-        ids[seg[..., 1] != int(mujoco.mjtObj.mjOBJ_GEOM)] = -1
-        return ids
+        return self.render(data, rgb=False, depth=False, segmentation=True).segmentation
 
-    def capture(self, data: mujoco.MjData, light: Light, meta: dict | None = None) -> Observation:
+    def capture(self, data: mujoco.MjData, light: Light, meta: dict | None = None, rgb: bool = True) -> Observation:
+        """Ideal RGB-D (rgb=False: depth only, Observation.rgb None) as an Observation."""
+        frames = self.render(data, rgb=rgb, depth=True)
         return Observation(
-            rgb=self.render_rgb(data),
-            depth=self.render_depth(data),
+            rgb=frames.rgb,
+            depth=frames.depth,
             K=self.spec.K,
             T_world_cam=camera_pose_opencv(self.model, data, self.camera_id),
             light=light,
@@ -151,4 +260,15 @@ class RGBDCamera:
         )
 
     def close(self) -> None:
-        self._renderer.close()
+        """Free the render context (with its GL context current), then the GL context; safe to call twice."""
+        if self._context is not None:
+            with self._gl.as_current():  # a no-op once the display is gone (interpreter exit)
+                self._context.free()
+            self._context = None
+            self._gl.free()
+
+    def __del__(self) -> None:
+        if getattr(self, "_context", None) is None:
+            return
+        with contextlib.suppress(AttributeError, TypeError):  # at interpreter exit the GL bindings are gone
+            self.close()

@@ -7,6 +7,15 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+IMAGES = frozenset({"rgb", "depth"})  # the image names a `needs` set may hold (a policy's `inputs`, spelt out)
+
+
+def carries_rgb(needs: frozenset[str]) -> bool:
+    """Whether an observation for `needs` carries RGB: always, unless needs names depth and not rgb (a
+    depth-only policy's).  A needs set that names no image asks for both, as every caller did before images
+    could be named; depth is always there, since the harness reads it to place every grasp."""
+    return "rgb" in needs or "depth" not in needs
+
 
 class Light(NamedTuple):
     """The light level an observation was captured under: a name and its brightness scale."""
@@ -19,15 +28,18 @@ class Light(NamedTuple):
 class Observation:
     """One RGB-D capture.
 
-    rgb: uint8 (H, W, 3).  depth: float32 (H, W) metres along the optical axis, 0 where there is no reading.
+    rgb: uint8 (H, W, 3), or None for a policy that reads depth only (its `inputs` is "depth": no colour image
+    is rendered for it).  depth: float32 (H, W) metres along the optical axis, 0 where there is no reading;
+    always present.
     K: 3x3 intrinsics for both images (depth is aligned to colour).  T_world_cam: 4x4 pose of the camera in
     the world, OpenCV axes (x right, y down, z forward).  mask: int32 (H, W) instance ids, only for
     policies that declare they need it.  meta: per-attempt extras, such as `rng_seed` (an integer a
-    stochastic policy seeds itself from, so attempts stay reproducible) and `workspace_px` (the table's
-    bounding box in the image, [u_min, v_min, u_max, v_max]).
+    stochastic policy seeds itself from, so attempts stay reproducible), `workspace_px` (the table's
+    bounding box in the image, [u_min, v_min, u_max, v_max]) and, where there is an RGB image, `gain` (the
+    colour sensor's auto-gain).
     """
 
-    rgb: np.ndarray
+    rgb: np.ndarray | None
     depth: np.ndarray
     K: np.ndarray
     T_world_cam: np.ndarray

@@ -1,7 +1,8 @@
 """From ideal renders to what the policy sees: colour sensor model, depth noise, then interferences.
 
 Each stage draws from its own stream of the capture's NoiseStreams, so the depth image of an attempt is the
-same at every light level, with the colour model on or off, and with any interference that leaves depth alone.
+same at every light level, with the colour model on or off, with any interference that leaves depth alone, and
+whether or not RGB was rendered at all (a depth-only policy's capture has no RGB: no colour model runs).
 """
 
 from __future__ import annotations
@@ -29,14 +30,27 @@ class SensorPipeline:
         self.perturbations = config.perturbations
 
     def process(
-        self, rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, noise: NoiseStreams
-    ) -> tuple[np.ndarray, np.ndarray, float]:
-        """(rgb uint8, depth float32 metres, colour gain); each stage draws from its own stream of noise."""
-        gain = 1.0
-        if self.colour is not None:
+        self, rgb: np.ndarray | None, depth: np.ndarray, K: np.ndarray, noise: NoiseStreams
+    ) -> tuple[np.ndarray | None, np.ndarray, float | None]:
+        """(rgb uint8, depth float32 metres, colour gain); each stage draws from its own stream of noise.
+
+        rgb None (a depth-only capture): rgb and gain come back None, depth exactly as with RGB."""
+        gain = None if rgb is None else 1.0
+        if rgb is not None and self.colour is not None:
             rgb, gain = self.colour.apply(rgb, noise.colour())
         if self.depth is not None:
             depth = self.depth.apply(depth, K, noise.depth())
         if self.perturbations:
-            rgb, depth = apply_perturbations(rgb, depth, self.perturbations, noise)
-        return rgb, depth.astype(np.float32), gain
+            rgb, depth = self._perturb(rgb, depth, noise)
+        return rgb, depth.astype(np.float32, copy=False), gain
+
+    def _perturb(
+        self, rgb: np.ndarray | None, depth: np.ndarray, noise: NoiseStreams
+    ) -> tuple[np.ndarray | None, np.ndarray]:
+        """The interferences; without RGB they run on a black stand-in that is then dropped, because an
+        interference draws its colour noise before its depth noise from one stream (gaussian_noise): skipping
+        the colour draws would change the depth an attempt sees."""
+        if rgb is not None:
+            return apply_perturbations(rgb, depth, self.perturbations, noise)
+        stand_in = np.zeros((*depth.shape, 3), dtype=np.uint8)
+        return None, apply_perturbations(stand_in, depth, self.perturbations, noise)[1]
