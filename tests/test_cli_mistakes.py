@@ -32,6 +32,7 @@ TEXT_CASES: dict[str, tuple[str, ...]] = {
     "--perturb": ("fog", "gaussian_noise=abc", "gaussian_noise=9"),
     "--set": ("no_such_set",),
     "--points": ("spin=1", "rotation=abc", "rotation=200", "shift"),
+    "--skip": ("physics", "render,bogus"),
 }
 # out-of-range numbers for float config flags (a float that parses but that the config refuses)
 FLOAT_CASES: dict[str, tuple[str, ...]] = {
@@ -49,6 +50,7 @@ PATH_CASES: dict[tuple[str, str], str] = {
     ("show", "--out"): "a_file/attempt.png",
     ("objects", "--sheet"): "a_file/sheet.png",
     ("sensitivity", "--out"): "a_file",
+    ("bench", "--out"): "a_file/bench.json",
 }
 
 

@@ -23,18 +23,29 @@ def household_scene() -> Scene:
 
 
 def _drive(scene: Scene, sleep: bool, steps: int = 600) -> tuple[np.ndarray, np.ndarray, int]:
-    """Place one object, drive the arm with a fixed control signal; the object's and the arm's final state."""
+    """Place one object, keep it awake, drive the arm with a fixed control signal; the object's and the arm's
+    final state and the trees awake.  Without sleep, every parked object is simulated too."""
     m, d = scene.model, scene.data
     m.opt.enableflags = (m.opt.enableflags | SLEEP) if sleep else (m.opt.enableflags & ~SLEEP)
     scene.place_many([(scene.objects[3].id, 0.02, -0.01, 0.03, 0.4)])
-    for i in range(steps):
-        d.ctrl[scene.handles.arm_actuators] = scene.home_qpos + 0.2 * math.sin(0.01 * i)
-        mujoco.mj_step(m, d)
+    policy = m.tree_sleep_policy[scene._obj_tree[3]]
+    m.tree_sleep_policy[scene._obj_tree[3]] = int(mujoco.mjtSleepPolicy.mjSLEEP_NEVER)
+    try:
+        _steer(scene, steps)
+    finally:
+        m.tree_sleep_policy[scene._obj_tree[3]] = policy
     adr = scene._obj_qadr[3]
     return d.qpos[adr : adr + 7].copy(), d.qpos[scene.handles.arm_qpos_adr].copy(), int(d.ntree_awake)
 
 
-def test_parked_objects_sleep_and_the_objects_in_play_move_exactly_as_without_sleeping(household_scene):
+def _steer(scene: Scene, steps: int) -> None:
+    m, d = scene.model, scene.data
+    for i in range(steps):
+        d.ctrl[scene.handles.arm_actuators] = scene.home_qpos + 0.2 * math.sin(0.01 * i)
+        mujoco.mj_step(m, d)
+
+
+def test_sleeping_parked_objects_change_nothing_for_the_objects_in_play(household_scene):
     try:
         obj_off, arm_off, awake_off = _drive(household_scene, sleep=False)
         obj_on, arm_on, awake_on = _drive(household_scene, sleep=True)
@@ -46,13 +57,24 @@ def test_parked_objects_sleep_and_the_objects_in_play_move_exactly_as_without_sl
     np.testing.assert_array_equal(arm_on, arm_off)
 
 
-def test_every_placement_puts_the_parked_objects_back_to_sleep(household_scene):
+def test_the_parked_objects_fall_asleep_after_every_placement(household_scene):
     scene = household_scene
     for k in (0, 7):
-        scene.place(scene.objects[k].id, 0.0, 0.0, 0.0)
-        mujoco.mj_step(scene.model, scene.data)
+        scene.place_many([(scene.objects[k].id, 0.0, 0.0, 0.05, 0.0)])  # dropped from 5 cm: it moves
+        assert scene.data.ntree_awake == len(scene.objects) + 1  # a reset wakes every tree
+        mujoco.mj_step(scene.model, scene.data, nstep=mujoco.mjMINAWAKE + 1)
         asleep = scene.data.tree_asleep[scene._obj_tree] >= 0
         assert not asleep[k] and asleep.sum() == len(scene.objects) - 1
+
+
+def test_a_settled_object_sleeps_and_the_jaws_wake_it(ec66_rig):
+    """Settling ends once the object has come to rest; asleep, it is still grasped and lifted."""
+    scene = ec66_rig.scene
+    record = run_attempt(ec66_rig, load_policy(PolicyRef("oracle")), 0, 2)
+    steps, _ = scene.settle_physics
+    assert 0 < steps < round(AttemptConfig().scene.settle_s / scene.model.opt.timestep)  # ended early: at rest
+    assert record["outcome"]["success"], record["outcome"]
+    assert not scene.at_rest()  # held in the jaws at the end of the hold: awake
 
 
 def test_the_in_step_force_sensor_equals_the_sum_over_the_robot_bodies(ec66_rig):
@@ -77,12 +99,13 @@ def test_the_in_step_force_sensor_equals_the_sum_over_the_robot_bodies(ec66_rig)
 
 def test_the_record_counts_every_physics_step_by_phase(ec66_rig):
     record = run_attempt(ec66_rig, load_policy(PolicyRef("oracle")), 0, 1)
-    physics = record["physics"]
+    physics, inside_mj_step = record["physics"], record["timings"]["mj_step"]
     assert record["outcome"]["success"]
-    assert set(physics) == {"reset", "open", "pregrasp", "descend", "close", "lift", "hold"}
+    assert set(physics) == set(inside_mj_step) == {"reset", "open", "pregrasp", "descend", "close", "lift", "hold"}
     dt = ec66_rig.scene.model.opt.timestep
-    executed = sum(p["steps"] for phase, p in physics.items() if phase != "reset")
+    executed = sum(steps for phase, steps in physics.items() if phase != "reset")
     assert executed * dt == pytest.approx(record["outcome"]["measurements"]["sim_time_s"], abs=1e-6)
-    assert physics["hold"]["steps"] * dt == pytest.approx(AttemptConfig().scoring.hold_s, abs=0.011)
-    for phase, p in physics.items():
-        assert 0.0 < p["mj_step_s"] <= record["timings"][phase], phase
+    assert physics["hold"] * dt == pytest.approx(AttemptConfig().scoring.hold_s, abs=0.011)
+    for phase, seconds in inside_mj_step.items():
+        assert 0.0 < seconds <= record["timings"][phase], phase
+    assert run_attempt(ec66_rig, load_policy(PolicyRef("oracle")), 0, 1)["physics"] == physics  # no wall clock

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -36,12 +37,20 @@ def drgnet():
 
 
 def touching_pairs(rig: Rig, family: str) -> set[tuple[int, int]]:
-    scene, data = rig.scene, rig.scene.data
+    """Objects of `family` in contact with one another, by geometry (gap under 1 mm): a settled pile is asleep,
+    and MuJoCo lists no contacts between two sleeping objects."""
+    scene, model, data = rig.scene, rig.scene.model, rig.scene.data
+    ks = [k for k in scene.active if scene.objects[k].family == family]
     pairs = set()
-    for contact in data.contact[: data.ncon]:
-        a, b = (int(scene._geom_object[g]) for g in (contact.geom1, contact.geom2))
-        if a >= 0 and b >= 0 and a != b and {scene.objects[a].family, scene.objects[b].family} == {family}:
-            pairs.add((min(a, b), max(a, b)))
+    for i, a in enumerate(ks):
+        for b in ks[i + 1 :]:
+            gaps = [
+                mujoco.mj_geomDistance(model, data, int(g), int(h), 0.01, None)
+                for g in scene._obj_geoms[a]
+                for h in scene._obj_geoms[b]
+            ]
+            if min(gaps) < 0.001:
+                pairs.add((min(a, b), max(a, b)))
     return pairs
 
 

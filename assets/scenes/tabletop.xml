@@ -22,13 +22,36 @@
       about 195 against 150 us), some 0.15 s of an attempt.
     elliptic cones: friction cones that make impratio meaningful, so grasps hold without drift.
     impratio 10: stiff frictional constraints relative to normal ones, less slip in the grasp.
-    noslip_iterations 2: removes the slow creep of a held object under elliptic cones (mujoco#3328).
+    noslip_iterations 2: removes the slow creep of a held object under elliptic cones (mujoco#3328);
+      without it a held soda bottle slides 3.5 mm down the pads in a 2 s hold (0.2 mm with it).  It is
+      half the cost of a step with an object in the jaws, and stays.
+    sleep: MuJoCo's sleeping islands.  An object at rest (velocity under sleep_tolerance for ten steps) is
+      skipped by every stage of a step until something awake touches it; the arm, being actuated, never
+      sleeps.  The objects parked off the desk float still, so they sleep ten steps after every placement:
+      a step costs what a scene holding only the objects in play costs, and a settled object costs nothing
+      until the jaws reach it (settling ends there too).  Outcomes before and after: experiments/results/bench/.
   -->
-  <option timestep="0.002" integrator="implicit" cone="elliptic" impratio="10" noslip_iterations="2"/>
+  <option timestep="0.002" integrator="implicit" cone="elliptic" impratio="10" noslip_iterations="2">
+    <flag sleep="enable"/>
+  </option>
 
   <visual>
-    <!-- the offscreen buffer is sized by tabletop.py to the largest camera of the scene -->
-    <quality shadowsize="2048"/>
+    <!--
+      the offscreen buffer is sized by tabletop.py to the largest camera of the scene.
+
+      offsamples 0 (MuJoCo's default is 4): on a software rasteriser (llvmpipe) multisampling is most of an RGB
+        frame's cost, 44 against 29 ms at 640 x 576, and without it the colour pass's depth buffer is the
+        pixel-centre depth that MuJoCo's depth rendering gives, so one pass yields RGB and depth (33 ms, against
+        68 for the two passes before; sensors/camera.py).  Depth and masks never were multisampled: they are
+        bit for bit unchanged.  What changes is RGB along silhouettes: edges are aliased to the pixel (mean
+        difference 0.04 grey levels over the frame, 4 levels on the 0.9 % of pixels at object edges, below the
+        colour sensor model's noise), and a network's input, resized by area from the frame, averages it out.
+        2 and 8 samples render the same images as 4 on llvmpipe.
+      shadowsize 2048: kept.  Shadows are a cue a policy sees; the shadow map's texels show as steps along a
+        shadow's edge, about 2 px here at 2048 and 5 px at 1024 (1024 saves 4 ms a frame, 512 8 ms and adds
+        a detached shadow block; 4096 costs 20 ms more for steps nobody needs).
+    -->
+    <quality offsamples="0" shadowsize="2048"/>
     <headlight ambient="0.2 0.2 0.2" diffuse="0.15 0.15 0.15" specular="0.05 0.05 0.05"/>
     <map znear="0.01"/>
   </visual>

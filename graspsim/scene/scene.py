@@ -53,6 +53,11 @@ _UNSTABLE_WARNINGS = np.array(
         )
     ]
 )
+# MuJoCo's "auto" Jacobian turns sparse from 60 dofs; with one object in play (the rest asleep) the dense one is
+# faster up to about a hundred: a step with a box held in the jaws takes 60 against 75 us at primitives' 62 dofs,
+# 45 against 37 us the other way at household30's 188 (noslip's constraint projection is most of it)
+DENSE_JACOBIAN_MAX_DOFS = 100
+_SETTLE_CHUNK_STEPS = 25  # settling checks for rest this often (50 ms of simulated time)
 _LINEAR = np.arange(3)  # a free joint's linear velocity: its first three dofs
 
 
@@ -90,6 +95,8 @@ class Scene:
             self.objects = _only(self.objects, object_ids, config.scene.objects)
         root = build_scene_mjcf(self.robot, self.objects, self.camera_spec, self.mount, config.execution.grip_force_n)
         self.model = compile_mjcf(root)
+        if self.model.nv <= DENSE_JACOBIAN_MAX_DOFS:
+            self.model.opt.jacobian = int(mujoco.mjtJacobian.mjJAC_DENSE)
         self.data = mujoco.MjData(self.model)
         self.camera_name = compiled_name(CAMERA_NAME, self.robot, self.mount)
         self.lights = LightRig(self.model, compiled_name(FLASHLIGHT_NAME, self.robot, self.mount))
@@ -103,9 +110,6 @@ class Scene:
         self._obj_qadr = np.array([m.jnt_qposadr[m.joint(object_name(o.id)).id] for o in self.objects])
         self._obj_dofadr = np.array([m.jnt_dofadr[m.joint(object_name(o.id)).id] for o in self.objects])
         self._obj_tree = m.body_treeid[self._obj_body].astype(int)
-        # parked objects sleep (MuJoCo skips a sleeping tree in every stage of a step): a step then costs what a
-        # scene holding only the objects in play costs, with bit-identical results for those (tests/test_physics.py)
-        m.opt.enableflags |= int(mujoco.mjtEnableBit.mjENBL_SLEEP)
         self._obj_geoms = [
             np.array([g for g in range(m.ngeom) if m.geom_bodyid[g] == b and _COLLISION_GEOM.search(m.geom(g).name)])
             for b in self._obj_body
@@ -212,31 +216,31 @@ class Scene:
         d.ctrl[h.jaw_actuator] = 0.0
         self._restore_nominal()
         mujoco.mj_forward(m, d)
-        self._sleep_parked()
         return out
 
-    def _sleep_parked(self) -> None:
-        """Put every parked object to sleep and keep the objects in play awake whatever they do.
+    def at_rest(self) -> bool:
+        """Every object in play asleep: nothing on the desk moves.
 
-        An object in play never sleeps (policy "never"), so its physics is exactly that of a scene without
-        sleeping; a parked one is put to sleep by hand (each tree its own sleep cycle) and, floating with no
-        collisions, nothing ever wakes it.  mj_resetData wakes every tree, so each placement does this again."""
-        m, d = self.model, self.data
-        parked = np.setdiff1d(np.arange(len(self.objects)), self.active)
-        m.tree_sleep_policy[self._obj_tree[parked]] = int(mujoco.mjtSleepPolicy.mjSLEEP_ALLOWED)
-        m.tree_sleep_policy[self._obj_tree[self.active]] = int(mujoco.mjtSleepPolicy.mjSLEEP_NEVER)
-        d.tree_asleep[self._obj_tree[parked]] = self._obj_tree[parked]
+        MuJoCo's sleeping (assets/scenes/tabletop.xml): an object whose velocity stays under sleep_tolerance for
+        mjMINAWAKE steps is skipped by every stage of a step until something awake touches it.  A parked object
+        floats still, so it sleeps ten steps after every placement and nothing wakes it again."""
+        return bool(np.all(self.data.tree_asleep[self._obj_tree[self.active]] >= 0))
 
     def _settle(self, seconds: float | None = None, substeps: int = 1) -> None:
-        """Step the physics for `seconds`; `substeps` > 1 divides the timestep for violent phases (a pile
-        of objects landing on one another), then restores it."""
+        """Step the physics for up to `seconds`, ending early once every object in play has come to rest
+        (MuJoCo put it to sleep); `substeps` > 1 divides the timestep for violent phases (a pile of objects
+        landing on one another), then restores it."""
         seconds = self.config.scene.settle_s if seconds is None else seconds
         dt = self.model.opt.timestep
-        steps = int(round(seconds / dt)) * substeps
+        budget = int(round(seconds / dt)) * substeps
+        steps = 0
         self.model.opt.timestep = dt / substeps
         t0 = time.perf_counter()
         try:
-            mujoco.mj_step(self.model, self.data, nstep=steps)
+            while steps < budget and not (steps and self.at_rest()):
+                chunk = min(_SETTLE_CHUNK_STEPS * substeps, budget - steps)
+                mujoco.mj_step(self.model, self.data, nstep=chunk)
+                steps += chunk
         finally:
             self.model.opt.timestep = dt
         self.settle_physics = (steps, time.perf_counter() - t0)
