@@ -41,12 +41,15 @@ def run_attempt(
     try:
         outcome = _attempt(rig, policy, seed, index, hook, needs, timer, record)
     except Exception:
+        record.setdefault("physics", {})
         record["error"] = traceback.format_exc()
         record.setdefault("scenario", None)
         outcome = Outcome(False, "error")
     record["outcome"] = outcome.to_dict()
-    timings = timer.stop()
+    timings: dict[str, Any] = timer.stop()
     timings["total"] = round(sum(timings.values()), 5)
+    # wall seconds inside mj_step per phase, beside the phases' own (record["physics"] has the steps)
+    timings["mj_step"] = {phase: round(seconds, 6) for phase, seconds in record.pop("_mj_step_s", {}).items()}
     record["timings"] = timings
     return record
 
@@ -64,7 +67,8 @@ def _attempt(
     timer.start("reset")
     placement = rig.reset(seed, index)
     record["scenario"] = rig.describe(placement)
-    record["physics"] = {"reset": physics_entry(*rig.scene.settle_physics)}
+    record["physics"], record["_mj_step_s"] = {}, {}
+    book_physics(record, "reset", *rig.scene.settle_physics)
     unstable = rig.scene.unstable_reason()
     if unstable is not None:  # the layout's settling blew up: this attempt's outcome, not a crash
         record["error"] = f"settling: {unstable}"
@@ -94,13 +98,16 @@ def _attempt(
     if family is not None and rig.scene.retarget_to_class_under(family, np.asarray(pose.position)):
         record["scenario"]["target"] = rig.scene.target.id  # the object of the class it went for
     trace = rig.executor.execute(pose, timer, hook)
-    record["physics"].update({phase: physics_entry(*tally) for phase, tally in trace.physics.items()})
+    for phase, (steps, seconds) in trace.physics.items():
+        book_physics(record, phase, steps, seconds)
     return judge(trace, rig.config.scoring)
 
 
-def physics_entry(steps: int, seconds: float) -> dict[str, Any]:
-    """A phase's physics in the record: steps taken and the wall seconds spent inside mj_step."""
-    return {"steps": int(steps), "mj_step_s": round(float(seconds), 6)}
+def book_physics(record: dict[str, Any], phase: str, steps: int, seconds: float) -> None:
+    """A phase's physics steps into the record (`physics`: {phase: steps}, a pure function of the attempt, like
+    the rest of the record) and the wall seconds inside mj_step aside, for `timings["mj_step"]`."""
+    record["physics"][phase] = int(steps)
+    record["_mj_step_s"][phase] = float(seconds)
 
 
 def jsonable(obj: Any) -> Any:

@@ -79,7 +79,8 @@ def summarise(records: list[dict[str, Any]], identity: dict[str, Any], wall_s: f
     phases: dict[str, list[float]] = defaultdict(list)
     for rec in records:
         for phase, seconds in (rec.get("timings") or {}).items():
-            phases[phase].append(seconds)
+            if isinstance(seconds, (int, float)):  # not the per-phase mj_step breakdown
+                phases[phase].append(seconds)
     overall = _rate(successes, n)
     # every rule's threshold the run was scored with, defaults filled in: success's height and hold, the
     # protective stop, the limits that explain a failure as a collision, the shake
