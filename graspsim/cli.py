@@ -505,37 +505,24 @@ def cmd_render(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    """Wall time of scene building and of every phase of an attempt, on this machine, in-process."""
-    import statistics
-    import time
-
-    from graspsim.protocol.attempt import run_attempt
-    from graspsim.protocol.rig import Rig
-    from graspsim.scene.objects.decompose import DecompositionStats
+    """The performance numbers (graspsim.protocol.bench): per-phase wall time, the physics floor, render
+    times, worker start-up, memory and attempts per second; a table, or --json, and --out keeps the JSON."""
+    from graspsim.protocol.bench import BenchRequest, format_bench, parse_skip, run_bench
 
     config = _config(args)
-    t0 = time.perf_counter()
-    policy = _checked_policy(_policy_ref(args), config)  # before the scene: a broken policy fails in a second
-    rig = Rig(config)
-    build_s = time.perf_counter() - t0
-    records = [run_attempt(rig, policy, args.seed, i) for i in range(args.attempts)]
-    phases: dict[str, list[float]] = {}
-    for rec in records:
-        for phase, seconds in rec["timings"].items():
-            phases.setdefault(phase, []).append(seconds)
-    wall = sum(p for p in phases.get("total", []))
-    print(
-        f"scene build (compile, IK model, camera, policy): {build_s:.2f} s"
-        f"  (CoACD runs {DecompositionStats.runs}, cache hits {DecompositionStats.hits})"
-    )
-    print(f"{'phase':<14}{'median ms':>10}{'max ms':>9}")
-    for phase, values in phases.items():
-        print(f"{phase:<14}{1000 * statistics.median(values):>10.1f}{1000 * max(values):>9.1f}")
-    ok = sum(int(r["outcome"]["success"]) for r in records)
-    print(
-        f"{args.attempts} attempts in {wall:.1f} s: {args.attempts / max(wall, 1e-9):.2f} attempts/s per worker, "
-        f"{ok} successes"
-    )
+    skip = parse_skip(args.skip)
+    out = check_out(Path(args.out), "--out", folder=False) if args.out else None
+    ref = _policy_ref(args)
+    policy = _checked_policy(ref, config)  # before any scene or worker: a broken policy fails in a second
+    request = BenchRequest(config, ref, args.attempts, args.seed, args.workers_max, args.render_repeats, skip)
+    result = run_bench(request, policy, log=lambda line: print(line, file=sys.stderr, flush=True))
+    text = json.dumps(result, indent=1)
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(text + "\n")
+    print(text if args.json else format_bench(result))
+    if out is not None and not args.json:
+        print(f"\nwrote {out}")
     return 0
 
 
@@ -836,8 +823,21 @@ def _add_bench(sub: Any) -> None:
     bench = sub.add_parser("bench", description=COMMANDS[3][1])
     _add_policy_args(bench, "oracle")
     _add_config_args(bench, "bench")
-    bench.add_argument("--attempts", type=_positive_int, default=20, help="attempts to time")
+    bench.add_argument(
+        "--attempts", type=_positive_int, default=20, metavar="N", help="attempts timed (per section and worker count)"
+    )
     _add_seed(bench, index=False)
+    bench.add_argument(
+        "--workers-max", type=_positive_int, default=2, metavar="N", help="attempts/s for 1, 2, 4, ... N workers"
+    )
+    bench.add_argument(
+        "--render-repeats", type=_positive_int, default=10, metavar="N", help="timed renders per camera, size and stage"
+    )
+    bench.add_argument(
+        "--skip", default=None, metavar="A,B", help="sections to leave out: phases, floor, render, workers, machine"
+    )
+    bench.add_argument("--json", action="store_true", help="print the results as JSON instead of tables")
+    bench.add_argument("--out", default=None, metavar="FILE.json", help="also write the results (JSON) here")
     bench.set_defaults(func=cmd_bench)
 
 
