@@ -144,14 +144,14 @@ def test_an_ik_refusal_says_which_rule_the_solution_broke():
 
 
 def test_an_unreachable_attempt_names_the_waypoint_and_the_refusal(ec66_rig):
-    """Oracle attempt 32 of seed 0 on primitives is unreachable: the descent would put the forearm under
+    """Oracle attempt 54 of seed 1 on primitives is unreachable: the descent would put the forearm under
     the 6 cm link floor (the journal used to read "position error 0.0000 m")."""
     from graspsim.policy import PolicyRef, load_policy
     from graspsim.protocol import run_attempt
 
-    record = run_attempt(ec66_rig, load_policy(PolicyRef("oracle")), 0, 32)
+    record = run_attempt(ec66_rig, load_policy(PolicyRef("oracle")), 1, 54)
     assert record["outcome"]["category"] == "unreachable"
     reason = record["outcome"]["measurements"]["ik_failure"]
-    assert reason.startswith("descend: at s=0.40 of the line, the forearm link would be ")
+    assert reason.startswith("descend: at s=0.20 of the line, the forearm link would be ")
     assert reason.endswith("cm above the desk, below the 6 cm floor for arm links")
     assert "position error" not in reason

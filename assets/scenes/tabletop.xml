@@ -21,17 +21,20 @@
       same reason; now every layout does.  implicit costs about a third more per step (household30 scene:
       about 195 against 150 us), some 0.15 s of an attempt.
     elliptic cones: friction cones that make impratio meaningful, so grasps hold without drift.
-    impratio 10: stiff frictional constraints relative to normal ones, less slip in the grasp.
-    noslip_iterations 2: removes the slow creep of a held object under elliptic cones (mujoco#3328);
-      without it a held soda bottle slides 3.5 mm down the pads in a 2 s hold (0.2 mm with it).  It is
-      half the cost of a step with an object in the jaws, and stays.
+    impratio 300: frictional constraints far stiffer than normal ones, so a held object does not creep down
+      the pads (elliptic cones let a soft frictional constraint slide slowly under a steady load, mujoco#3328).
+      Held in the jaws for the 2 s hold, the worst of household30 and primitives slides 0.12 mm (the soda
+      bottle; mango 0.11, banana 0.12, boxes under 0.04), against 3.5 mm at impratio 10 alone.  This used to
+      be impratio 10 with noslip_iterations 2, which held as well (0.2 to 0.3 mm for the bottle and the
+      banana) but whose constraint projection was half the cost of every step with an object in the jaws
+      (59 against 34 us for a box; 181 against 69 us for a mug).
     sleep: MuJoCo's sleeping islands.  An object at rest (velocity under sleep_tolerance for ten steps) is
       skipped by every stage of a step until something awake touches it; the arm, being actuated, never
       sleeps.  The objects parked off the desk float still, so they sleep ten steps after every placement:
       a step costs what a scene holding only the objects in play costs, and a settled object costs nothing
       until the jaws reach it (settling ends there too).  Outcomes before and after: experiments/results/bench/.
   -->
-  <option timestep="0.002" integrator="implicit" cone="elliptic" impratio="10" noslip_iterations="2">
+  <option timestep="0.002" integrator="implicit" cone="elliptic" impratio="300">
     <flag sleep="enable"/>
   </option>
 

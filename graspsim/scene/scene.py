@@ -53,10 +53,6 @@ _UNSTABLE_WARNINGS = np.array(
         )
     ]
 )
-# MuJoCo's "auto" Jacobian turns sparse from 60 dofs; with one object in play (the rest asleep) the dense one is
-# faster up to about a hundred: a step with a box held in the jaws takes 60 against 75 us at primitives' 62 dofs,
-# 45 against 37 us the other way at household30's 188 (noslip's constraint projection is most of it)
-DENSE_JACOBIAN_MAX_DOFS = 100
 _SETTLE_CHUNK_STEPS = 25  # settling checks for rest this often (50 ms of simulated time)
 _LINEAR = np.arange(3)  # a free joint's linear velocity: its first three dofs
 
@@ -95,8 +91,6 @@ class Scene:
             self.objects = _only(self.objects, object_ids, config.scene.objects)
         root = build_scene_mjcf(self.robot, self.objects, self.camera_spec, self.mount, config.execution.grip_force_n)
         self.model = compile_mjcf(root)
-        if self.model.nv <= DENSE_JACOBIAN_MAX_DOFS:
-            self.model.opt.jacobian = int(mujoco.mjtJacobian.mjJAC_DENSE)
         self.data = mujoco.MjData(self.model)
         self.camera_name = compiled_name(CAMERA_NAME, self.robot, self.mount)
         self.lights = LightRig(self.model, compiled_name(FLASHLIGHT_NAME, self.robot, self.mount))

@@ -8,7 +8,6 @@ registered to depth: one K serves both images, as the aligned streams of these s
 
 from __future__ import annotations
 
-import contextlib
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -270,5 +269,7 @@ class RGBDCamera:
     def __del__(self) -> None:
         if getattr(self, "_context", None) is None:
             return
-        with contextlib.suppress(AttributeError, TypeError):  # at interpreter exit the GL bindings are gone
+        try:
             self.close()
+        except (AttributeError, TypeError):  # at interpreter exit the GL bindings' globals are already gone
+            self._context = None
