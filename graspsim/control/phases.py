@@ -61,14 +61,16 @@ class ExecutionContext:
         """One control period of physics, one step at a time so the protective stop sees every step's force;
         False (and the reason in the Trace) when the state blew up or the stop halted the arm."""
         armed = math.isfinite(self.stop_n)
+        tally = self._tally()
         for _ in range(self.cfg.control_period_steps):
-            self.physics_step()
+            self.physics_step(tally)
             if not armed:
                 continue
             force = robot_net_force(self)
-            self.trace.robot_force_n = max(self.trace.robot_force_n, force)
-            if force > self.stop_n and self.scene.unstable_reason() is None:
-                return self._protective_stop(force)
+            if force > self.trace.robot_force_n:
+                self.trace.robot_force_n = force
+                if force > self.stop_n and self.scene.unstable_reason() is None:
+                    return self._protective_stop(force)
         reason = self.scene.unstable_reason()
         if reason is not None:
             self.trace.unstable = reason
@@ -77,17 +79,20 @@ class ExecutionContext:
             monitor(self)
         return True
 
-    def physics_step(self) -> None:
+    def _tally(self) -> list:
+        """The running [steps, seconds inside mj_step] of the phase running (the Trace's `physics`)."""
+        return self.trace.physics.setdefault(self.trace.phase_reached, [0, 0.0])
+
+    def physics_step(self, tally: list | None = None) -> None:
         """One mj_step, counted and timed under the phase running (the Trace's `physics`: what `graspsim
         bench` sets against the physics floor to find the harness's own cost)."""
+        tally = self._tally() if tally is None else tally
         scene = self.scene
         t0 = time.perf_counter()
         mujoco.mj_step(scene.model, scene.data)
-        elapsed = time.perf_counter() - t0
-        self.physics_steps += 1
-        tally = self.trace.physics.setdefault(self.trace.phase_reached, [0, 0.0])
+        tally[1] += time.perf_counter() - t0
         tally[0] += 1
-        tally[1] += elapsed
+        self.physics_steps += 1
 
     def _protective_stop(self, force: float) -> bool:
         """Halt the arm where it is (servo targets = the joints' present angles, the jaws keep theirs), let it

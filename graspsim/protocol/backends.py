@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import sys
 import threading
 import time
 from collections.abc import Iterator, Sequence
@@ -98,12 +99,11 @@ def prepare_worker_process(threads: int) -> None:
     """What every spawned worker does first: exit with its parent, render headless, share the cores."""
     threading.Thread(target=_exit_with_parent, args=(os.getppid(),), daemon=True).start()
     os.environ.setdefault("MUJOCO_GL", "egl")
-    try:
-        import torch
-
-        torch.set_num_threads(threads)
-    except ImportError:
-        pass
+    # torch reads its thread count from OMP_NUM_THREADS when it is first imported (a network policy's load):
+    # a policy without torch then never pays its import, a second of every worker's start-up
+    os.environ["OMP_NUM_THREADS"] = str(threads)
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(threads)
 
 
 def _init_worker(config: AttemptConfig, policy_ref: PolicyRef, threads: int) -> None:

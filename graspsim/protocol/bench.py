@@ -504,7 +504,7 @@ def _init_bench_worker(config: AttemptConfig, policy_ref: PolicyRef, threads: in
 
     _BENCH_WORKER["init_started"] = time.time()
     start = time.perf_counter()
-    prepare_worker_process(threads)  # torch's import (to set its threads) is most of it, where torch is installed
+    prepare_worker_process(threads)
     _BENCH_WORKER["setup_s"] = time.perf_counter() - start
     start = time.perf_counter()
     rig = Rig(config)

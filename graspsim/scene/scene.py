@@ -53,6 +53,8 @@ _UNSTABLE_WARNINGS = np.array(
         )
     ]
 )
+_LEFT, _RIGHT, _TARGET = 1, 2, 4  # jaw_contacts' codes of a contact's sides
+_LEFT_ON_TARGET, _RIGHT_ON_TARGET = _LEFT | _TARGET, _RIGHT | _TARGET
 _SETTLE_CHUNK_STEPS = 25  # settling checks for rest this often (50 ms of simulated time)
 _LINEAR = np.arange(3)  # a free joint's linear velocity: its first three dofs
 
@@ -132,6 +134,7 @@ class Scene:
         self.is_robot = np.zeros(ng, bool)
         self.is_robot[list(self.handles.robot_geoms)] = True
         self.is_target = np.zeros(ng, bool)
+        self._touch_code = np.zeros(ng, np.int8)  # set with the target (jaw_contacts)
 
     # ---- per-attempt set-up -------------------------------------------------------------------------
 
@@ -305,6 +308,7 @@ class Scene:
         self.target_index = k
         self.is_target[:] = False
         self.is_target[self._obj_geoms[k]] = True
+        self._touch_code = (self.is_left * _LEFT + self.is_right * _RIGHT + self.is_target * _TARGET).astype(np.int8)
 
     # ---- state queries ------------------------------------------------------------------------------
 
@@ -342,15 +346,16 @@ class Scene:
         return on_work_area(*com)
 
     def jaw_contacts(self) -> tuple[bool, bool]:
-        """Whether each jaw (finger or pad) touches the target."""
+        """Whether each jaw (finger or pad) touches the target.
+
+        Sampled every control period of the hold, so it reads one code per contact side (`_touch_code`: 1 left
+        jaw, 2 right jaw, 4 target) and ORs them: a contact between a jaw and the target carries 1|4 or 2|4."""
         d = self.data
         if d.ncon == 0:
             return False, False
-        g = d.contact.geom[: d.ncon]
-        first_is_target = self.is_target[g[:, 0]]
-        with_target = first_is_target | self.is_target[g[:, 1]]
-        other = np.where(first_is_target, g[:, 1], g[:, 0])[with_target]
-        return bool(self.is_left[other].any()), bool(self.is_right[other].any())
+        codes = self._touch_code[d.contact.geom[: d.ncon]]
+        pair = codes[:, 0] | codes[:, 1]
+        return bool(np.any(pair == _LEFT_ON_TARGET)), bool(np.any(pair == _RIGHT_ON_TARGET))
 
     def robot_press_forces(self) -> tuple[float, float]:
         """The largest normal force between any robot geom and the desk, and the target, now: what the phases
