@@ -21,6 +21,7 @@ from graspsim.control.phases import CloseJaws, ExecutionContext
 from graspsim.control.trace import Trace
 from graspsim.paths import ASSETS_DIR
 from graspsim.robots.gripper import build_gripper
+from graspsim.scene.scene import HOLD_IMPRATIO
 
 GRIP_N = 40.0
 TABLETOP_XML = ASSETS_DIR / "scenes" / "tabletop.xml"
@@ -49,7 +50,7 @@ class GripperScene:
         root = mjcf.RootElement(model="gripper_test")
         root.compiler.angle = "radian"
         for key, value in ET.parse(TABLETOP_XML).getroot().find("option").attrib.items():
-            setattr(root.option, key, value)  # the scene's own timestep, integrator, cones, impratio, noslip
+            setattr(root.option, key, value)  # the scene's own timestep, integrator, cones, impratio
         mount = root.worldbody.add("site", name="mount", pos=[0, 0, TCP_Z + 0.14], euler=[math.pi, 0, 0])
         mount.attach(build_gripper(grip_n))
         body = root.worldbody.add("body", name="box", pos=[box_pos[0], box_pos[1], TCP_Z + box_pos[2]])
@@ -57,6 +58,7 @@ class GripperScene:
             body.add("freejoint")
         body.add("geom", name="box", type="box", size=list(half_size), mass=mass, friction=[friction, 0.005, 0.0001])
         self.model = mujoco.MjModel.from_xml_string(root.to_xml_string(), root.get_assets())
+        self._impratio = float(self.model.opt.impratio)
         if not free:
             self.model.opt.gravity[:] = 0  # nothing but the jaws acts on a fixed box
         self.data = mujoco.MjData(self.model)
@@ -73,6 +75,10 @@ class GripperScene:
         self.data.qpos[self._jaw_qpos] = opening_m / 2
         self.data.ctrl[self.handles.jaw_actuator] = opening_m
         mujoco.mj_step(self.model, self.data, nstep=300)
+
+    def hold_friction(self, on: bool) -> None:
+        """As Scene.hold_friction: the close switches friction to the held object's impratio."""
+        self.model.opt.impratio = HOLD_IMPRATIO if on else self._impratio
 
     def jaw_opening(self) -> float:
         return float(self.data.qpos[self._jaw_qpos].sum())

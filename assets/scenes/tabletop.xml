@@ -21,20 +21,23 @@
       same reason; now every layout does.  implicit costs about a third more per step (household30 scene:
       about 195 against 150 us), some 0.15 s of an attempt.
     elliptic cones: friction cones that make impratio meaningful, so grasps hold without drift.
-    impratio 300: frictional constraints far stiffer than normal ones, so a held object does not creep down
-      the pads (elliptic cones let a soft frictional constraint slide slowly under a steady load, mujoco#3328).
-      Held in the jaws for the 2 s hold, the worst of household30 and primitives slides 0.12 mm (the soda
-      bottle; mango 0.11, banana 0.12, boxes under 0.04), against 3.5 mm at impratio 10 alone.  This used to
-      be impratio 10 with noslip_iterations 2, which held as well (0.2 to 0.3 mm for the bottle and the
-      banana) but whose constraint projection was half the cost of every step with an object in the jaws
-      (59 against 34 us for a box; 181 against 69 us for a mug).
+    impratio 10: frictional constraints stiffer than normal ones, less slip.  Once the jaws close the scene
+      switches to impratio 300 (graspsim/scene/scene.py, Scene.hold_friction): elliptic cones let a soft
+      frictional constraint slide slowly under a steady load (mujoco#3328), and a held soda bottle slid
+      3.5 mm down the pads in the 2 s hold at 10; at 300 the worst of household30 and primitives slides
+      0.12 mm (the bottle; mango 0.11, banana 0.12, boxes under 0.04).  That used to be noslip_iterations 2,
+      which held as well (0.2 to 0.3 mm for the bottle and the banana) but whose constraint projection was
+      half the cost of every step with an object in the jaws (59 against 34 us for a box, 181 against 69 us
+      for a mug).  Before the close, where the arm presses into a pile, impratio 300 would trip the
+      protective stop more often than noslip did (clutter: 26 stops in 80 attempts against 19); 10 trips it
+      as noslip did (21).
     sleep: MuJoCo's sleeping islands.  An object at rest (velocity under sleep_tolerance for ten steps) is
       skipped by every stage of a step until something awake touches it; the arm, being actuated, never
       sleeps.  The objects parked off the desk float still, so they sleep ten steps after every placement:
       a step costs what a scene holding only the objects in play costs, and a settled object costs nothing
       until the jaws reach it (settling ends there too).  Outcomes before and after: experiments/results/bench/.
   -->
-  <option timestep="0.002" integrator="implicit" cone="elliptic" impratio="300">
+  <option timestep="0.002" integrator="implicit" cone="elliptic" impratio="10">
     <flag sleep="enable"/>
   </option>
 

@@ -318,6 +318,7 @@ class CloseJaws:
 
     def run(self, ctx: ExecutionContext) -> bool:
         d, h = ctx.scene.data, ctx.scene.handles
+        ctx.scene.hold_friction(True)  # from the touch on, friction that does not creep (Scene.hold_friction)
         squeeze = float(ctx.scene.model.actuator_ctrlrange[h.jaw_actuator, 0])  # beyond closed: full force
         speed = ctx.cfg.close_speed_m_s if self.speed_m_s is None else self.speed_m_s
         start, still = ctx.scene.jaw_opening(), 0

@@ -53,6 +53,7 @@ _UNSTABLE_WARNINGS = np.array(
         )
     ]
 )
+HOLD_IMPRATIO = 300.0  # friction's impedance ratio once the jaws close (Scene.hold_friction)
 _LEFT, _RIGHT, _TARGET = 1, 2, 4  # jaw_contacts' codes of a contact's sides
 _LEFT_ON_TARGET, _RIGHT_ON_TARGET = _LEFT | _TARGET, _RIGHT | _TARGET
 _SETTLE_CHUNK_STEPS = 25  # settling checks for rest this often (50 ms of simulated time)
@@ -101,6 +102,7 @@ class Scene:
         # every layout runs MuJoCo's full implicit integrator (assets/scenes/tabletop.xml says why)
         self.handles = RobotHandles.find(self.model, self.robot)
         m = self.model
+        self._impratio = float(m.opt.impratio)  # the tabletop's; hold_friction switches to HOLD_IMPRATIO
         self.robot_force_adr = int(m.sensor_adr[m.sensor(ROBOT_FORCE_SENSOR).id])  # 3 values: the net force
         self._obj_body = np.array([m.body(object_name(o.id)).id for o in self.objects])
         self._obj_qadr = np.array([m.jnt_qposadr[m.joint(object_name(o.id)).id] for o in self.objects])
@@ -170,7 +172,7 @@ class Scene:
             poses = sample_clutter(rng, [self.objects[k] for k in chosen])
             placed = self.place_many([(self.objects[k].id, *pose) for k, pose in zip(chosen, poses, strict=True)])
             self.randomise(rng)
-            self._settle(self.config.scene.clutter_settle_s, substeps=4)
+            self._settle(self.config.scene.clutter_settle_s)
             target = choose_target(self, rule, [int(k) for k in chosen])
             self._set_target(target)
             return Placement(placed[[int(k) for k in chosen].index(target)], tuple(placed))
@@ -212,8 +214,22 @@ class Scene:
         d.qpos[h.jaw_qpos_adr] = 0.0
         d.ctrl[h.jaw_actuator] = 0.0
         self._restore_nominal()
+        self.hold_friction(False)
         mujoco.mj_forward(m, d)
         return out
+
+    def hold_friction(self, on: bool) -> None:
+        """Friction for an object in the jaws (on) or for everything before them (off, the tabletop's).
+
+        Elliptic friction cones let a soft frictional constraint slide slowly under a steady load, so a held
+        object creeps down the pads (mujoco#3328): at the tabletop's impratio 10 a held soda bottle slides
+        3.5 mm in the 2 s hold.  From the close on, impratio HOLD_IMPRATIO makes friction stiff enough that
+        the worst of household30 and primitives slides 0.12 mm, as MuJoCo's noslip solver did, at half its
+        cost per step.  Before the close impratio stays 10: that is where the arm presses into a pile, and the
+        protective stop trips as often as it did with noslip (clutter: 21 stops in 80 attempts against 19; 26
+        at 300 throughout)."""
+        self.model.opt.impratio = HOLD_IMPRATIO if on else self._impratio
+
 
     def at_rest(self) -> bool:
         """Every object in play asleep: nothing on the desk moves.
@@ -223,23 +239,21 @@ class Scene:
         floats still, so it sleeps ten steps after every placement and nothing wakes it again."""
         return bool(np.all(self.data.tree_asleep[self._obj_tree[self.active]] >= 0))
 
-    def _settle(self, seconds: float | None = None, substeps: int = 1) -> None:
+    def _settle(self, seconds: float | None = None) -> None:
         """Step the physics for up to `seconds`, ending early once every object in play has come to rest
-        (MuJoCo put it to sleep); `substeps` > 1 divides the timestep for violent phases (a pile of objects
-        landing on one another), then restores it."""
+        (MuJoCo put it to sleep).
+
+        A pile lands at the attempt's own 2 ms step: under the implicit integrator 200 household30 piles landed
+        without one unstable state at 2, 1 and 0.5 ms alike (the same share of objects left on the desk), so
+        the quarter step clutter used to settle with (from the implicitfast days) is gone."""
         seconds = self.config.scene.settle_s if seconds is None else seconds
-        dt = self.model.opt.timestep
-        budget = int(round(seconds / dt)) * substeps
+        budget = int(round(seconds / self.model.opt.timestep))
         steps = 0
-        self.model.opt.timestep = dt / substeps
         t0 = time.perf_counter()
-        try:
-            while steps < budget and not (steps and self.at_rest()):
-                chunk = min(_SETTLE_CHUNK_STEPS * substeps, budget - steps)
-                mujoco.mj_step(self.model, self.data, nstep=chunk)
-                steps += chunk
-        finally:
-            self.model.opt.timestep = dt
+        while steps < budget and not (steps and self.at_rest()):
+            chunk = min(_SETTLE_CHUNK_STEPS, budget - steps)
+            mujoco.mj_step(self.model, self.data, nstep=chunk)
+            steps += chunk
         self.settle_physics = (steps, time.perf_counter() - t0)
 
     def randomise(self, rng: np.random.Generator) -> None:
