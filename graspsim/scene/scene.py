@@ -35,7 +35,7 @@ from graspsim.sensors.observation import Light
 from graspsim.world import DESK_TOP_Z, on_work_area
 
 _COLLISION_GEOM = re.compile(r"_c\d+$")  # tabletop.add_objects names collision geoms OBJ_c0, OBJ_c1, ...
-_DROP_CLEARANCE_M = 0.002
+DROP_CLEARANCE_M = 0.002
 _TABLE_TINT = ((0.9, 1.05), (0.9, 1.02), (0.88, 1.0))  # per-attempt multipliers of the table's RGB
 # nothing in an attempt moves an object faster than a few m/s (jaws batting an eraser: 6 m/s); beyond this the
 # physics has diverged even where MuJoCo's own warnings (at 1e10) stay silent: a blown-up eraser left at 17 km/s
@@ -88,10 +88,7 @@ class Scene:
         self.robot = get_robot(config.scene.robot)
         self.camera_spec = get_camera(config.sensor.camera)
         self.mount = config.sensor.mount or self.camera_spec.mount
-        self.objects: tuple[ObjectSpec, ...] = load_object_set(config.scene.objects)
-        check_against_objects(config, self.objects)  # a Python caller gets the CLI's SpecError, before compiling
-        if object_ids is not None:
-            self.objects = _only(self.objects, object_ids, config.scene.objects)
+        self.objects = scene_objects(config, object_ids)
         root = build_scene_mjcf(self.robot, self.objects, self.camera_spec, self.mount, config.execution.grip_force_n)
         self.model = compile_mjcf(root)
         self.data = mujoco.MjData(self.model)
@@ -101,6 +98,13 @@ class Scene:
         self.lights.apply(self.light)
         # every layout runs MuJoCo's full implicit integrator (assets/scenes/tabletop.xml says why)
         self.handles = RobotHandles.find(self.model, self.robot)
+        self.home_qpos = np.array(self.robot.home_qpos)
+        self._index_model()
+
+    def _index_model(self) -> None:
+        """The indices into the compiled model that placement, scoring and the monitors read: the objects'
+        bodies, joints and geoms, the desk, the jaws and the robot (from `handles`), the force sensor.  Any model
+        built from the tabletop with the objects and a gripper (the arm's, or a floating gripper's) has them."""
         m = self.model
         self._impratio = float(m.opt.impratio)  # the tabletop's; hold_friction switches to HOLD_IMPRATIO
         self.robot_force_adr = int(m.sensor_adr[m.sensor(ROBOT_FORCE_SENSOR).id])  # 3 values: the net force
@@ -123,20 +127,15 @@ class Scene:
         self._table_rgba = m.mat_rgba[self._table_mat].copy()
         self.table_geom = m.geom(DESK_COLLISION_GEOM).id  # what the robot must not press on
         self.desk_top_geoms = np.array([m.geom(DESK_VISUAL_GEOM).id])  # what the cameras see of the desk top
-        self.home_qpos = np.array(self.robot.home_qpos)
         self.target_index = 0
         self.active: list[int] = []
         self._active_linear_dofs = np.zeros(0, dtype=int)  # the objects in play's linear velocity dofs
         self.settle_physics = (0, 0.0)  # the last settling's mj_steps and seconds inside them
-        ng = m.ngeom
-        self.is_left = np.zeros(ng, bool)
+        self.is_left, self.is_right, self.is_robot, self.is_target = (np.zeros(m.ngeom, bool) for _ in range(4))
         self.is_left[list(self.handles.left_geoms)] = True
-        self.is_right = np.zeros(ng, bool)
         self.is_right[list(self.handles.right_geoms)] = True
-        self.is_robot = np.zeros(ng, bool)
         self.is_robot[list(self.handles.robot_geoms)] = True
-        self.is_target = np.zeros(ng, bool)
-        self._touch_code = np.zeros(ng, np.int8)  # set with the target (jaw_contacts)
+        self._touch_code = np.zeros(m.ngeom, np.int8)  # set with the target (jaw_contacts)
 
     # ---- per-attempt set-up -------------------------------------------------------------------------
 
@@ -150,9 +149,9 @@ class Scene:
         if layout == "single":
             x, y, yaw = sample_single_pose(rng)
             obj = self.objects[self.object_for_index(index)]
-            placed = self.place_many([(obj.id, x, y, DESK_TOP_Z + _DROP_CLEARANCE_M, yaw)])[0]
+            placed = self.place_many([(obj.id, x, y, DESK_TOP_Z + DROP_CLEARANCE_M, yaw)])[0]
             self.randomise(rng)
-            self._settle()
+            self.settle()
             return Placement(placed, (placed,))
         if layout == "clutter":
             low, high = (
@@ -172,7 +171,7 @@ class Scene:
             poses = sample_clutter(rng, [self.objects[k] for k in chosen])
             placed = self.place_many([(self.objects[k].id, *pose) for k, pose in zip(chosen, poses, strict=True)])
             self.randomise(rng)
-            self._settle(self.config.scene.clutter_settle_s)
+            self.settle(self.config.scene.clutter_settle_s)
             target = choose_target(self, rule, [int(k) for k in chosen])
             self._set_target(target)
             return Placement(placed[[int(k) for k in chosen].index(target)], tuple(placed))
@@ -181,8 +180,8 @@ class Scene:
     def place(self, object_id: str, x: float, y: float, yaw: float) -> PlacedObject:
         """Reset physics, park every object, put one on the table at (x, y, yaw) with nominal properties,
         and let it settle (for tests and tools that need a chosen pose)."""
-        placed = self.place_many([(object_id, x, y, DESK_TOP_Z + _DROP_CLEARANCE_M, yaw)])[0]
-        self._settle()
+        placed = self.place_many([(object_id, x, y, DESK_TOP_Z + DROP_CLEARANCE_M, yaw)])[0]
+        self.settle()
         return placed
 
     def place_many(self, poses: list[tuple[str, float, float, float, float]]) -> list[PlacedObject]:
@@ -230,7 +229,6 @@ class Scene:
         at 300 throughout)."""
         self.model.opt.impratio = HOLD_IMPRATIO if on else self._impratio
 
-
     def at_rest(self) -> bool:
         """Every object in play asleep: nothing on the desk moves.
 
@@ -239,7 +237,7 @@ class Scene:
         floats still, so it sleeps ten steps after every placement and nothing wakes it again."""
         return bool(np.all(self.data.tree_asleep[self._obj_tree[self.active]] >= 0))
 
-    def _settle(self, seconds: float | None = None) -> None:
+    def settle(self, seconds: float | None = None) -> None:
         """Step the physics for up to `seconds`, ending early once every object in play has come to rest
         (MuJoCo put it to sleep).
 
@@ -421,12 +419,17 @@ class Scene:
         return None
 
 
-def _only(objects: tuple[ObjectSpec, ...], object_ids: Sequence[str], set_name: str) -> tuple[ObjectSpec, ...]:
-    """The named objects of a set, in the set's order; an id the set lacks is a KeyError naming it."""
+def scene_objects(config: AttemptConfig, object_ids: Sequence[str] | None = None) -> tuple[ObjectSpec, ...]:
+    """The config's object set, checked against its target rule (a Python caller gets the CLI's SpecError before
+    anything compiles), or only the named objects of it, in the set's order (an id it lacks: a KeyError)."""
+    objects = load_object_set(config.scene.objects)
+    check_against_objects(config, objects)
+    if object_ids is None:
+        return objects
     known = {o.id for o in objects}
     missing = [i for i in object_ids if i not in known]
     if missing or not object_ids:
-        raise KeyError(f"object(s) {missing or list(object_ids)} not in set {set_name!r}")
+        raise KeyError(f"object(s) {missing or list(object_ids)} not in set {config.scene.objects!r}")
     return tuple(o for o in objects if o.id in set(object_ids))
 
 

@@ -68,7 +68,7 @@ def _look_at_xyaxes(eye: tuple[float, ...], target: tuple[float, ...]) -> list[f
     return [*right.tolist(), *up.tolist()]
 
 
-def _load_tabletop(offscreen: tuple[int, int]) -> mjcf.RootElement:
+def load_tabletop(offscreen: tuple[int, int]) -> mjcf.RootElement:
     """assets/scenes/tabletop.xml with graspsim.world's sizes and places written into its elements."""
     root = mjcf.from_path(str(TABLETOP_XML))
     root.visual.get_children("global").offwidth = offscreen[0]
@@ -168,7 +168,7 @@ ROBOT_FORCE_SENSOR = "robot_net_contact_force"
 def build_scene_mjcf(
     robot: RobotSpec, objects: tuple[ObjectSpec, ...], camera: CameraSpec, mount: str, grip_force_n: float
 ) -> mjcf.RootElement:
-    root = _load_tabletop((max(camera.width, 640), max(camera.height, 480)))
+    root = load_tabletop((max(camera.width, 640), max(camera.height, 480)))
     root.model = f"graspsim_{robot.name}"
     robot_model = _mount_robot(root, robot, grip_force_n)
     _add_camera(root, robot_model, camera, mount)
