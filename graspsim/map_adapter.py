@@ -53,6 +53,12 @@ class Crop:
         """Observation pixels per network pixel."""
         return self.side / self.size
 
+    def cut(self, array: np.ndarray, interpolation: int) -> np.ndarray:
+        """The crop's window of an observation-sized array, resized to size x size: what the network sees of it
+        (prepare_input feeds images through this; training targets are cut the same way, so they line up)."""
+        window = np.ascontiguousarray(array[self.v0 : self.v0 + self.side, self.u0 : self.u0 + self.side])
+        return cv2.resize(window, (self.size, self.size), interpolation=interpolation)
+
     def to_observation(self, row: float, col: float) -> tuple[float, float]:
         # pixel centres: network pixel c covers observation [u0 + c*s, u0 + (c+1)*s)
         s = self.scale
@@ -105,14 +111,11 @@ def prepare_input(obs: Observation, kind: str, size: int, centre_rgb: bool = Tru
     if kind not in INPUT_KINDS:
         raise ValueError(f"input kind must be one of {INPUT_KINDS}, got {kind!r}")
     crop = table_crop(obs, size)
-    sl = np.s_[crop.v0 : crop.v0 + crop.side, crop.u0 : crop.u0 + crop.side]
     channels = []
     if kind in ("rgb", "rgbd"):
-        rgb = cv2.resize(obs.rgb[sl], (size, size), interpolation=cv2.INTER_AREA)
-        channels.append(normalise_rgb(rgb, centre_rgb))
+        channels.append(normalise_rgb(crop.cut(obs.rgb, cv2.INTER_AREA), centre_rgb))
     if kind in ("depth", "rgbd"):
-        depth = cv2.resize(obs.depth[sl], (size, size), interpolation=cv2.INTER_NEAREST)
-        channels.append(normalise_depth(depth)[None])
+        channels.append(normalise_depth(crop.cut(obs.depth, cv2.INTER_NEAREST))[None])
     x = np.concatenate(channels, axis=0)[None]
     return torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32)), crop
 

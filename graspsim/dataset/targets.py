@@ -150,15 +150,14 @@ def rectangle_in_crop(rect: GraspRectangle, box: Crop) -> GraspRectangle:
 
 
 def _resize_one(array: np.ndarray, box: Crop, size: int, interpolation: int) -> np.ndarray:
-    """One array cut to the box and resized to size x size (the window map_adapter.prepare_input cuts)."""
+    """One array cut to the box and resized to its size (Crop.cut: the window map_adapter.prepare_input cuts)."""
     h, w = array.shape[:2]
     if box.u0 < 0 or box.v0 < 0 or box.u0 + box.side > w or box.v0 + box.side > h:
         raise ValueError(
             f"crop (u0={box.u0}, v0={box.v0}, side={box.side}) does not fit an image of {w} x {h} px: "
             "it was cut for another image"
         )
-    window = np.ascontiguousarray(array[box.v0 : box.v0 + box.side, box.u0 : box.u0 + box.side])
-    return cv2.resize(window, (size, size), interpolation=interpolation)
+    return box.cut(array, interpolation)
 
 
 def crop_and_resize(
