@@ -13,7 +13,7 @@ import os
 import sys
 import threading
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from typing import Any, Protocol
 
@@ -63,19 +63,27 @@ class ProcessPoolBackend:
             initializer=_init_worker,
             initargs=(request.config, request.policy, threads),
         ) as pool:
-            queue = iter(indices)
-            running: set[Future[Record]] = set()
-            for i in queue:
-                running.add(pool.submit(_run_in_worker, request.seed, i))
-                if len(running) >= self.window * self.workers:
-                    break
-            while running:
-                finished, running = wait(running, return_when=FIRST_COMPLETED)
-                for fut in finished:
-                    yield fut.result()
-                    nxt = next(queue, None)
-                    if nxt is not None:
-                        running.add(pool.submit(_run_in_worker, request.seed, nxt))
+            yield from windowed_results(
+                lambda i: pool.submit(_run_in_worker, request.seed, i), indices, self.window * self.workers
+            )
+
+
+def windowed_results(submit: Callable[[int], Future[Record]], indices: Iterable[int], limit: int) -> Iterator[Record]:
+    """Each submitted attempt's result as it finishes, with at most `limit` submitted and unfinished at any
+    time: a run interrupted (or a consumer that stops reading) leaves little work in flight."""
+    queue = iter(indices)
+    running: set[Future[Record]] = set()
+    for i in queue:
+        running.add(submit(i))
+        if len(running) >= limit:
+            break
+    while running:
+        finished, running = wait(running, return_when=FIRST_COMPLETED)
+        for future in finished:
+            yield future.result()
+            following = next(queue, None)
+            if following is not None:
+                running.add(submit(following))
 
 
 def default_backend(workers: int) -> Backend:

@@ -163,21 +163,12 @@ class _SweepPool:
         )
 
     def map(self, request: RunRequest, indices: Sequence[int]) -> Iterator[dict[str, Any]]:
-        from concurrent.futures import FIRST_COMPLETED, Future, wait
+        from graspsim.protocol.backends import windowed_results
 
-        queue = iter(indices)
-        running: set[Future[dict[str, Any]]] = set()
-        for i in queue:
-            running.add(self.pool.submit(_run_sweep_attempt, request.policy, request.seed, i))
-            if len(running) >= self.limit:
-                break
-        while running:
-            finished, running = wait(running, return_when=FIRST_COMPLETED)
-            for future in finished:
-                yield future.result()
-                following = next(queue, None)
-                if following is not None:
-                    running.add(self.pool.submit(_run_sweep_attempt, request.policy, request.seed, following))
+        def submit(i: int) -> Any:
+            return self.pool.submit(_run_sweep_attempt, request.policy, request.seed, i)
+
+        yield from windowed_results(submit, indices, self.limit)
 
     def close(self) -> None:
         self.pool.shutdown(cancel_futures=True)
