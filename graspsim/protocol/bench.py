@@ -194,17 +194,13 @@ def phase_seconds(timings: dict[str, Any]) -> dict[str, float]:
 
 
 def booked_physics(record: dict[str, Any]) -> dict[str, tuple[int, float | None]]:
-    """A record's physics per phase as (steps, seconds inside mj_step or None): from `physics` as
-    {phase: {"steps", "mj_step_s"}}, or as {phase: steps} with the seconds in `timings["mj_step"]`."""
-    seconds = record["timings"].get("mj_step")
-    seconds = seconds if isinstance(seconds, dict) else {}
-    booked: dict[str, tuple[int, float | None]] = {}
-    for phase, entry in (record.get("physics") or {}).items():
-        if isinstance(entry, dict):
-            booked[phase] = (int(entry["steps"]), float(entry["mj_step_s"]))
-        else:
-            booked[phase] = (int(entry), None if seconds.get(phase) is None else float(seconds[phase]))
-    return booked
+    """A record's physics per phase as (steps, seconds inside mj_step or None): the steps from `physics`, the
+    seconds from `timings["mj_step"]` (None for a phase it lacks)."""
+    seconds = record["timings"].get("mj_step") or {}
+    return {
+        phase: (int(steps), None if seconds.get(phase) is None else float(seconds[phase]))
+        for phase, steps in (record.get("physics") or {}).items()
+    }
 
 
 def execution_phases(timings: dict[str, Any]) -> list[str]:
