@@ -31,7 +31,7 @@ slides off on the other.  A trial takes about 90 ms (primitives) to 120 ms (hous
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import mujoco
@@ -67,11 +67,17 @@ from graspsim.world import DESK_TOP_Z
 CARRIAGE = "carriage"
 CARRIAGE_JOINTS = ("carriage_x", "carriage_y", "carriage_z", "carriage_yaw")
 GRIPPER_PREFIX = "parallel_gripper/"  # dm_control's attachment prefix: the gripper model's name
-# the servos that carry the gripper: stiff enough that a held 0.5 kg object sags 0.2 mm (gravity on the gripper
-# itself is compensated), damped near critically for the ~1 kg carriage; kv is integrated implicitly
-_SLIDE_KP, _SLIDE_KV = 30000.0, 400.0
+# the servos that carry the gripper behave at the TCP as the arm's joint servos do (measured on the EC-66 at
+# grasp poses: translational stiffness (J Kp^-1 J^T)^-1 of about 9,000 / 11,000 / 7,000 N/m along x / y / z, and
+# operational-space mass (J M^-1 J^T)^-1 of 2.3 / 3.2 / 5 kg, most of it the joints' reflected rotor inertia):
+# the armature of each slide adds the arm's mass to the gripper's, kv damps it near critically, and the gripper
+# is not gravity-compensated (the arm compensates its links, not the gripper), so it sags 1.3 mm as the arm's
+# does.  On 100 labelled grasps the arm's verdict then matches 94 (a stiff light carriage: 92; the misses were
+# thin pens that the 1.3 mm lower arm still caught, and fingertips on an edge)
+_SLIDE_KP, _SLIDE_KV, _SLIDE_ARMATURE = (9000.0, 11000.0, 7000.0), (290.0, 380.0, 370.0), (1.35, 2.2, 4.0)
 _YAW_KP, _YAW_KV, _YAW_ARMATURE = 300.0, 6.0, 0.02
 _CARRIAGE_MASS_KG = 0.05
+_GRIPPER_GRAVCOMP = 0
 
 
 def build_floating_mjcf(objects: Sequence[ObjectSpec], grip_force_n: float) -> mjcf.RootElement:
@@ -85,9 +91,9 @@ def build_floating_mjcf(objects: Sequence[ObjectSpec], grip_force_n: float) -> m
         camera.remove()
     carriage = root.worldbody.add("body", name=CARRIAGE, gravcomp=1)
     carriage.add("inertial", pos=[0, 0, 0], mass=_CARRIAGE_MASS_KG, diaginertia=[1e-5, 1e-5, 1e-5])
-    for name, axis in zip(CARRIAGE_JOINTS[:3], ([1, 0, 0], [0, 1, 0], [0, 0, 1]), strict=True):
-        carriage.add("joint", name=name, type="slide", axis=axis, limited=False)
-        root.actuator.add("position", name=name, joint=name, kp=_SLIDE_KP, kv=_SLIDE_KV)
+    for k, (name, axis) in enumerate(zip(CARRIAGE_JOINTS[:3], ([1, 0, 0], [0, 1, 0], [0, 0, 1]), strict=True)):
+        carriage.add("joint", name=name, type="slide", axis=axis, limited=False, armature=_SLIDE_ARMATURE[k])
+        root.actuator.add("position", name=name, joint=name, kp=_SLIDE_KP[k], kv=_SLIDE_KV[k])
     yaw = CARRIAGE_JOINTS[3]
     carriage.add("joint", name=yaw, type="hinge", axis=[0, 0, 1], limited=False, armature=_YAW_ARMATURE)
     root.actuator.add("position", name=yaw, joint=yaw, kp=_YAW_KP, kv=_YAW_KV)
@@ -95,7 +101,7 @@ def build_floating_mjcf(objects: Sequence[ObjectSpec], grip_force_n: float) -> m
     flange = carriage.add("site", name="flange", quat=[0.0, 1.0, 0.0, 0.0])
     gripper = build_gripper(grip_force_n)
     for body in gripper.find_all("body"):
-        body.gravcomp = 1  # the servos carry the gripper, not its weight; the jaws slide across gravity anyway
+        body.gravcomp = _GRIPPER_GRAVCOMP
     flange.attach(gripper)
     add_objects(root, tuple(objects))
     root.sensor.add("contact", name=ROBOT_FORCE_SENSOR, subtree1=carriage, data="force", reduce="netforce")
@@ -160,6 +166,18 @@ def _descends(m: mujoco.MjModel, body: int, root: int) -> bool:
 
 
 @dataclass(frozen=True)
+class PosedObject:
+    """An object as a scene's physics left it: body position and quaternion (w, x, y, z), drawn mass and
+    friction (Scene.object_pose, Scene.drawn_properties)."""
+
+    object_id: str
+    position: tuple[float, float, float]
+    quat: tuple[float, float, float, float]
+    mass_kg: float
+    friction: float
+
+
+@dataclass(frozen=True)
 class TrialResult:
     """One trial's label: the scoring verdict and what explains it; wall time is left out of equality."""
 
@@ -201,11 +219,45 @@ class FloatingGripperRig:
             Hold(rules.hold_s),
         ]
 
-    def trial(self, object_id: str, placement: tuple[float, float, float], pose: GraspPose) -> TrialResult:
+    def trial(
+        self,
+        object_id: str,
+        placement: tuple[float, float, float],
+        pose: GraspPose,
+        properties: tuple[float, float] | None = None,
+    ) -> TrialResult:
         """Place and settle the object at (x, y, yaw), then descend from the approach height, close, lift, hold,
-        and judge the Trace with graspsim.scoring."""
+        and judge the Trace with graspsim.scoring.
+
+        properties: the object's (mass kg, friction) as an attempt drew them (Scene.drawn_properties); default
+        the set's nominal values."""
         t0 = time.perf_counter()
-        ctx = self._prepare(object_id, placement, pose)
+        x, y, yaw = placement
+
+        def place() -> None:
+            self.scene.place_many([(object_id, x, y, DESK_TOP_Z + DROP_CLEARANCE_M, yaw)])
+            if properties is not None:
+                self.scene.set_properties(self.scene.object_index(object_id), *properties)
+
+        return self._run(self._prepare(pose, place), t0)
+
+    def trial_in_pile(self, target_id: str, objects: Sequence[PosedObject], pose: GraspPose) -> TrialResult:
+        """The same trial with every object of a pile put back where a scene's physics left it (position and
+        orientation, drawn mass and friction): the neighbours a grasp in clutter must not strike or drag."""
+        t0 = time.perf_counter()
+        ordered = sorted(objects, key=lambda o: o.object_id != target_id)  # the first placed is the target
+        if not ordered or ordered[0].object_id != target_id:
+            raise KeyError(f"target {target_id!r} is not one of the pile's objects")
+
+        def place() -> None:
+            scene = self.scene
+            scene.place_many([(o.object_id, *o.position, 0.0) for o in ordered], [o.quat for o in ordered])
+            for o in ordered:
+                scene.set_properties(scene.object_index(o.object_id), o.mass_kg, o.friction)
+
+        return self._run(self._prepare(pose, place), t0)
+
+    def _run(self, ctx: ExecutionContext, t0: float) -> TrialResult:
         for phase in self.phases:
             ctx.trace.phase_reached = phase.name
             if not phase.run(ctx):
@@ -229,14 +281,14 @@ class FloatingGripperRig:
             wall_s=time.perf_counter() - t0,
         )
 
-    def _prepare(self, object_id: str, placement: tuple[float, float, float], pose: GraspPose) -> ExecutionContext:
-        """The object placed and settled as Scene.place does, the gripper waiting open at the approach height."""
+    def _prepare(self, pose: GraspPose, place: Callable[[], None]) -> ExecutionContext:
+        """The objects placed by `place` and settled as Scene.place does, the gripper waiting open at the
+        approach height."""
         scene, cfg = self.scene, self.config.execution
-        x, y, yaw = placement
         grasp = np.asarray(pose.position, dtype=float)
         above = scene.carriage_qpos(grasp + [0.0, 0.0, pose.approach_height_m], pose.yaw)
         scene.home_qpos = above
-        scene.place_many([(object_id, x, y, DESK_TOP_Z + DROP_CLEARANCE_M, yaw)])
+        place()
         opening = float(np.clip(pose.opening_m + cfg.opening_margin_m, cfg.min_opening_m, cfg.max_opening_m))
         d, h = scene.data, scene.handles
         d.qpos[h.jaw_qpos_adr] = opening / 2  # pre-shaped: the arm opens the jaws on its way to the pre-grasp
@@ -267,4 +319,11 @@ class FloatingGripperRig:
         return "pushed"
 
 
-__all__ = ["CARRIAGE_JOINTS", "FloatingGripperRig", "FloatingScene", "TrialResult", "build_floating_mjcf"]
+__all__ = [
+    "CARRIAGE_JOINTS",
+    "FloatingGripperRig",
+    "PosedObject",
+    "FloatingScene",
+    "TrialResult",
+    "build_floating_mjcf",
+]

@@ -184,8 +184,15 @@ class Scene:
         self.settle()
         return placed
 
-    def place_many(self, poses: list[tuple[str, float, float, float, float]]) -> list[PlacedObject]:
-        """Reset physics and put objects at (id, x, y, z of their lowest point, yaw); the first is the target."""
+    def place_many(
+        self,
+        poses: list[tuple[str, float, float, float, float]],
+        orientations: Sequence[Sequence[float]] | None = None,
+    ) -> list[PlacedObject]:
+        """Reset physics and put objects at (id, x, y, z of their lowest point, yaw); the first is the target.
+
+        orientations: a quaternion (w, x, y, z) per pose instead of its yaw, with (x, y, z) the body's origin:
+        to put objects back exactly where a scene's physics left them (Scene.object_pose)."""
         m, d = self.model, self.data
         ids = [o.id for o in self.objects]
         mujoco.mj_resetData(m, d)
@@ -195,7 +202,7 @@ class Scene:
             d.qpos[adr : adr + 3] = park_position(k)
             d.qpos[adr + 3 : adr + 7] = (1.0, 0.0, 0.0, 0.0)
         out = []
-        for object_id, x, y, z, yaw in poses:
+        for j, (object_id, x, y, z, yaw) in enumerate(poses):
             if object_id not in ids:
                 raise KeyError(f"object {object_id!r} is not in set {self.config.scene.objects!r}")
             k = ids.index(object_id)
@@ -203,7 +210,8 @@ class Scene:
             self.active.append(k)
             adr = self._obj_qadr[k]
             d.qpos[adr : adr + 3] = (x, y, z)
-            d.qpos[adr + 3 : adr + 7] = (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2))
+            quat = (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)) if orientations is None else orientations[j]
+            d.qpos[adr + 3 : adr + 7] = quat
             out.append(PlacedObject(object_id, float(x), float(y), float(yaw)))
         self._set_target(self.active[0])
         self._active_linear_dofs = (self._obj_dofadr[self.active][:, None] + _LINEAR).ravel()
@@ -272,6 +280,34 @@ class Scene:
             m.geom_friction[self._obj_geoms[k], 0] = rng.uniform(lo, hi) if hi > lo else lo
         tint = [rng.uniform(a, b) for a, b in _TABLE_TINT]
         m.mat_rgba[self._table_mat, :3] = np.clip(self._table_rgba[:3] * tint, 0.0, 1.0)
+
+    def drawn_properties(self, k: int) -> tuple[float, float]:
+        """Object k's mass (kg) and sliding friction now: after randomise, what this attempt drew."""
+        return float(self.model.body_mass[self._obj_body[k]]), float(self.model.geom_friction[self._obj_geoms[k][0], 0])
+
+    def set_properties(self, k: int, mass_kg: float, friction: float) -> None:
+        """Give object k a mass (its inertia scaled alike) and a friction as randomise would, so that another
+        model of the same object (a floating-gripper trial) holds what an attempt drew."""
+        factor = mass_kg / self._nominal_mass[k]
+        self.model.body_mass[self._obj_body[k]] = mass_kg
+        self.model.body_inertia[self._obj_body[k]] = self._nominal_inertia[k] * factor
+        self.model.geom_friction[self._obj_geoms[k], 0] = friction
+
+    def object_index(self, object_id: str) -> int:
+        """The index of `object_id` in this scene's objects (KeyError naming the set if it is not there)."""
+        for k, obj in enumerate(self.objects):
+            if obj.id == object_id:
+                return k
+        raise KeyError(f"object {object_id!r} is not in set {self.config.scene.objects!r}")
+
+    def object_pose(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """Object k's body position and quaternion (w, x, y, z) in the world, as the physics holds it now."""
+        body = self._obj_body[k]
+        return self.data.xpos[body].copy(), self.data.xquat[body].copy()
+
+    def pad_friction(self) -> float:
+        """The jaw pads' sliding friction (MuJoCo takes the larger of a contact's two geoms')."""
+        return float(self.model.geom_friction[sorted(self.handles.left_geoms), 0].max())
 
     def _restore_nominal(self) -> None:
         m = self.model

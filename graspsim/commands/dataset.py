@@ -1,0 +1,98 @@
+"""`graspsim dataset generate` (physics-labelled training data) and `graspsim dataset agreement` (how often the
+floating gripper's label is the arm's verdict)."""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+from pathlib import Path
+from typing import Any
+
+from graspsim import cli
+
+GENERATE_HELP = "scenes rendered under each light level, their grasps labelled by floating-gripper trials"
+AGREEMENT_HELP = "re-execute labelled grasps on the full arm and count how often its verdict is the label"
+
+
+def add(sub: Any) -> None:
+    dataset = sub.add_parser("dataset", description=dict(cli.COMMANDS)["dataset"])
+    actions = dataset.add_subparsers(dest="dataset_command", required=True, metavar="ACTION")
+    generate = actions.add_parser("generate", description=GENERATE_HELP, help=GENERATE_HELP)
+    cli._add_config_args(generate, "dataset")
+    generate.add_argument("--scenes", type=cli._positive_int, required=True, metavar="N", help="scenes to make")
+    generate.add_argument(
+        "--lights", type=cli._light_levels, default="normal", help="comma-separated light levels rendered per scene"
+    )
+    generate.add_argument(
+        "--candidates", type=cli._positive_int, default=10, metavar="N", help="antipodal grasps per object"
+    )
+    generate.add_argument(
+        "--negatives", type=cli._non_negative_int, default=5, metavar="N", help="hard negatives per object"
+    )
+    generate.add_argument(
+        "--test-fraction", type=float, default=0.2, metavar="F", help="share of objects and of scenes held out"
+    )
+    generate.add_argument(
+        "--seed", type=cli._non_negative_int, default=0, metavar="N", help="scene i is attempt (seed, i)"
+    )
+    generate.add_argument("--workers", type=cli._positive_int, default=2, metavar="N", help="worker processes")
+    generate.add_argument(
+        "--out", required=True, help="the dataset folder (an existing one of the same settings resumes)"
+    )
+    generate.add_argument("--quiet", action="store_true", help="no progress bar")
+    generate.set_defaults(func=cmd_generate)
+    agreement = actions.add_parser("agreement", description=AGREEMENT_HELP, help=AGREEMENT_HELP)
+    agreement.add_argument("--data", required=True, help="the dataset folder")
+    agreement.add_argument("--grasps", type=cli._positive_int, default=500, metavar="N", help="grasps re-executed")
+    agreement.add_argument("--workers", type=cli._positive_int, default=2, metavar="N", help="worker processes")
+    agreement.add_argument("--seed", type=cli._non_negative_int, default=0, metavar="N", help="which grasps")
+    agreement.add_argument("--out", help="write the result as JSON here")
+    agreement.add_argument("--quiet", action="store_true", help="no progress bar")
+    agreement.set_defaults(func=cmd_agreement)
+    for parser in (generate, agreement):
+        parser.formatter_class = cli._HelpFormatter
+        parser.allow_abbrev = False
+        parser.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help="show the full traceback")
+
+
+def cmd_agreement(args: argparse.Namespace) -> int:
+    from graspsim.dataset.agreement import run_agreement
+
+    return run_agreement(args)
+
+
+def cmd_generate(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from graspsim.dataset.generate import GenerateRequest, generate
+
+    config = cli._config(args)
+    out = cli.check_out(Path(args.out), "--out", folder=True)
+    request = GenerateRequest(
+        config,
+        scenes=args.scenes,
+        seed=args.seed,
+        lights=tuple(args.lights),
+        candidates=args.candidates,
+        negatives=args.negatives,
+        test_fraction=args.test_fraction,
+        command=shlex.join(["graspsim", *sys.argv[1:]]),
+    )
+    with tqdm(total=args.scenes, disable=args.quiet, unit="scene", dynamic_ncols=True, file=sys.stderr) as bar:
+        bar.update(0)
+
+        def on_scene(summary: dict[str, Any]) -> None:
+            bar.update(1)
+            bar.set_postfix(grasps=summary["grasps"], positive=summary["positives"], refresh=False)
+
+        report = generate(request, out, workers=args.workers, on_scene=on_scene)
+        bar.update(report.skipped)
+    if not args.quiet:
+        rate = report.grasps / report.seconds if report.seconds else 0.0
+        print(
+            f"{report.written} scenes written ({report.skipped} already there), {report.grasps} grasps labelled"
+            f" ({report.positives} lift), {report.seconds:.0f} s: {rate:.1f} labelled trials/s,"
+            f" {60 * report.written / max(report.seconds, 1e-9):.1f} scenes/min; {out}"
+        )
+    return 0

@@ -1,0 +1,87 @@
+"""`graspsim evaluate`: a policy's Cornell rectangle accuracy on a dataset's held-out scenes, image-wise and
+object-wise, under each light level (graspsim.dataset.evaluate)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from graspsim import cli
+
+SPLIT_CHOICES = ("image", "object", "both")
+
+
+def add(sub: Any) -> None:
+    parser = sub.add_parser("evaluate", description=dict(cli.COMMANDS)["evaluate"])
+    cli._add_policy_args(parser, None)
+    parser.add_argument("--data", required=True, metavar="DIR", help="a dataset folder (graspsim dataset generate)")
+    parser.add_argument(
+        "--split",
+        choices=SPLIT_CHOICES,
+        default="both",
+        help="image: held-out scenes; object: scenes of held-out objects; both: one table row each",
+    )
+    parser.add_argument(
+        "--lights",
+        type=cli._light_levels,
+        default=None,
+        help="comma-separated light levels to evaluate under (default: every level the dataset rendered)",
+    )
+    parser.add_argument("--json", action="store_true", help="print the results as JSON instead of a table")
+    parser.add_argument("--out", default=None, metavar="FILE.json", help="also write the results (JSON) here")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument(
+        "--allow-errors",
+        action="store_true",
+        help="exit 0 even when more than half the predictions failed (raised or returned no valid grasp); "
+        f"else exit {cli.EXIT_POLICY_FAILED} after the table",
+    )
+    parser.set_defaults(func=cmd_evaluate)
+
+
+def _failed_sentence(cells: list[Any]) -> str | None:
+    failed, scenes = sum(c.failed for c in cells), sum(c.scenes for c in cells)
+    if 2 * failed <= scenes:
+        return None
+    top = next((c.errors[0] for c in cells if c.errors), ("?", failed))
+    return (
+        f"{failed} of {scenes} predictions failed, most often {top[0]!r} ({top[1]} x): the policy, not its "
+        "grasps, failed; --allow-errors accepts such an evaluation"
+    )
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from graspsim.config import AttemptConfig
+    from graspsim.dataset.evaluate import evaluate_policy, format_table, result_json, total_predictions
+    from graspsim.dataset.store import Dataset
+
+    dataset = Dataset.open(args.data)
+    out = cli.check_out(Path(args.out), "--out", folder=False) if args.out else None
+    splits = ("image", "object") if args.split == "both" else (args.split,)
+    ref = cli._policy_ref(args)
+    policy = cli._checked_policy(ref, AttemptConfig.from_dict(dataset.manifest["config"]))
+    total = total_predictions(dataset, splits, args.lights)
+    with tqdm(total=total, disable=args.quiet, unit="image", dynamic_ncols=True, file=sys.stderr) as bar:
+        cells = evaluate_policy(dataset, policy, splits, args.lights, progress=lambda _: bar.update(1))
+    result = result_json(
+        cells,
+        policy={"spec": ref.spec, "args": dict(ref.args)},
+        data=str(args.data),
+        dataset={"graspsim": dataset.manifest.get("graspsim"), "settings": dataset.manifest.get("settings")},
+    )
+    text = json.dumps(result, indent=1)
+    if out is not None:
+        out.write_text(text + "\n")
+    print(text if args.json else format_table(cells))
+    if out is not None and not args.json:
+        print(f"\nwrote {out}")
+    failed = _failed_sentence(cells)
+    if failed and not args.allow_errors:
+        print(f"graspsim: error: {failed}", file=sys.stderr)
+        return cli.EXIT_POLICY_FAILED
+    return 0
