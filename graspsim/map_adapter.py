@@ -1,8 +1,9 @@
 """The map adapter: one implementation that feeds any map network and decodes its output.
 
 A map network has forward(x) -> (q, cos 2θ, sin 2θ, width), each [B, 1, S, S] (DESIGN.md section 3).  The
-adapter crops the observation to a square around the table (meta["workspace_px"], else the image centre),
-resizes it to S, normalises each modality, runs the module in eval mode under no_grad, post-processes the
+adapter crops the observation (CROP_MODES: "table", the largest square around the table resized to S, or
+"native", S native pixels around the work area's centre unresized, as the Cornell pipelines of GG-CNN and
+GR-ConvNet crop), normalises each modality, runs the module in eval mode under no_grad, post-processes the
 maps (decode_maps) and maps the grasps back to observation pixels.
 
 Public for policy writers who feed a network of their own: the crop, the normalisation, the input tensor, and
@@ -17,19 +18,24 @@ import cv2
 import numpy as np
 import torch
 
+from graspsim.errors import PolicyError
 from graspsim.grasp import WIDTH_UNIT_PX, GraspPrediction, MapGrasp, decode_maps, filter_maps, find_peaks
 from graspsim.sensors.observation import Observation
 
 __all__ = [
+    "CROP_MODES",
     "INPUT_KINDS",
     "WIDTH_UNIT_PX",
     "Crop",
     "MapGrasp",
     "MapNetworkPolicy",
+    "check_crop_mode",
+    "crop_for",
     "decode_maps",
     "filter_maps",
     "find_peaks",
     "images_needed",
+    "native_crop",
     "normalise_depth",
     "normalise_rgb",
     "prepare_input",
@@ -37,6 +43,9 @@ __all__ = [
 ]
 
 INPUT_KINDS = ("depth", "rgb", "rgbd")
+# "table": the table square resized to the input (graspsim's own networks); "native": the input side in native
+# pixels, unresized, so objects keep the pixel scale a network trained on Cornell-style centre crops expects
+CROP_MODES = ("table", "native")
 
 
 @dataclass(frozen=True)
@@ -80,6 +89,45 @@ def table_crop(obs: Observation, size: int) -> Crop:
     return Crop(u0, v0, side, size)
 
 
+def _work_area_centre(obs: Observation) -> tuple[float, float]:
+    """(u, v) of the work area's centre: meta["workspace_px"]'s box centre, else the image centre."""
+    if "workspace_px" in obs.meta:
+        u_min, v_min, u_max, v_max = obs.meta["workspace_px"]
+        return 0.5 * (u_min + u_max), 0.5 * (v_min + v_max)
+    return 0.5 * (obs.width - 1), 0.5 * (obs.height - 1)
+
+
+def native_crop(obs: Observation, size: int) -> Crop:
+    """`size` native pixels square around the work area's centre, clipped into the image, never resized
+    (scale 1): the reference Cornell pipelines' crop (GG-CNN 300 px, GR-ConvNet 224 px), so a network
+    trained on them sees objects at the pixel scale it learned."""
+    h, w = obs.height, obs.width
+    size = int(size)
+    if not 8 <= size <= min(h, w):
+        raise ValueError(
+            f"a native crop of {size} px does not fit the {w} x {h} observation: it takes that many image pixels"
+            f" unresized, so the input side must be 8 to {min(h, w)}; use crop 'table' to resize the table square"
+        )
+    cu, cv = _work_area_centre(obs)
+    u0 = int(np.clip(round(cu - (size - 1) / 2), 0, w - size))
+    v0 = int(np.clip(round(cv - (size - 1) / 2), 0, h - size))
+    return Crop(u0, v0, size, size)
+
+
+def check_crop_mode(mode: object) -> str:
+    """The crop mode, or a ValueError naming the value and the modes there are."""
+    if not isinstance(mode, str) or mode not in CROP_MODES:
+        raise ValueError(f"crop must be one of {', '.join(map(repr, CROP_MODES))}, got {mode!r}")
+    return mode
+
+
+def crop_for(obs: Observation, size: int, mode: str = "table") -> Crop:
+    """The crop of `mode` (CROP_MODES) for a network input of side `size`."""
+    if check_crop_mode(mode) == "native":
+        return native_crop(obs, size)
+    return table_crop(obs, size)
+
+
 def normalise_depth(depth: np.ndarray) -> np.ndarray:
     """Missing readings filled by inpainting, then mean-subtracted and clipped to [-1, 1] (GG-CNN)."""
     d = depth.astype(np.float32)
@@ -107,17 +155,20 @@ def images_needed(kind: str) -> frozenset[str]:
     return frozenset({"rgb", "depth"} if kind == "rgbd" else {kind})
 
 
-def prepare_input(obs: Observation, kind: str, size: int, centre_rgb: bool = True) -> tuple[torch.Tensor, Crop]:
+def prepare_input(
+    obs: Observation, kind: str, size: int, centre_rgb: bool = True, crop: str = "table"
+) -> tuple[torch.Tensor, Crop]:
+    """The network's input tensor [1, C, size, size] for `kind` input, cut by the `crop` mode, and that Crop."""
     if kind not in INPUT_KINDS:
         raise ValueError(f"input kind must be one of {INPUT_KINDS}, got {kind!r}")
-    crop = table_crop(obs, size)
+    window = crop_for(obs, size, crop)
     channels = []
     if kind in ("rgb", "rgbd"):
-        channels.append(normalise_rgb(crop.cut(obs.rgb, cv2.INTER_AREA), centre_rgb))
+        channels.append(normalise_rgb(window.cut(obs.rgb, cv2.INTER_AREA), centre_rgb))
     if kind in ("depth", "rgbd"):
-        channels.append(normalise_depth(crop.cut(obs.depth, cv2.INTER_NEAREST))[None])
+        channels.append(normalise_depth(window.cut(obs.depth, cv2.INTER_NEAREST))[None])
     x = np.concatenate(channels, axis=0)[None]
-    return torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32)), crop
+    return torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32)), window
 
 
 def _in_eval_mode(module: torch.nn.Module) -> torch.nn.Module:
@@ -134,7 +185,10 @@ class MapNetworkPolicy:
 
     rgb_centred: None reads the module's `graspsim_rgb_centred` attribute (default True); False feeds RGB in
     [0, 1] as it is, for a network that centres it itself.  input_source says where `input_kind` came from
-    (an attribute, a file, a default), so the load check can say what to fix when the network wants another."""
+    (an attribute, a file, a default), so the load check can say what to fix when the network wants another.
+    crop: a CROP_MODES name ("table" resizes the table square to input_size; "native" cuts input_size native
+    pixels, for a network trained at a dataset's own pixel scale); crop_source says where it came from, so a
+    native crop too large for the camera's image names what set it."""
 
     def __init__(
         self,
@@ -146,8 +200,12 @@ class MapNetworkPolicy:
         threads: int | None = None,
         rgb_centred: bool | None = None,
         input_source: str = "the caller",
+        crop: str = "table",
+        crop_source: str = "the caller",
     ) -> None:
         self.needs = images_needed(input_kind)  # raises for an unknown kind
+        self.crop = check_crop_mode(crop)
+        self.crop_source = crop_source
         self.inputs = input_kind  # the images the Rig renders for it (a depth network gets no RGB render)
         self.module = _in_eval_mode(module)
         if rgb_centred is None:
@@ -163,7 +221,11 @@ class MapNetworkPolicy:
 
     def network_input(self, obs: Observation) -> tuple[torch.Tensor, Crop]:
         """The tensor forward(x) gets for this observation, and the crop it was cut from."""
-        return prepare_input(obs, self.input_kind, self.input_size, self.centre_rgb)
+        try:
+            crop_for(obs, self.input_size, self.crop)  # cheap: a crop that cannot fit names what chose it
+        except ValueError as exc:
+            raise PolicyError(f"{self.name}: {exc} (crop {self.crop!r} from {self.crop_source})") from None
+        return prepare_input(obs, self.input_kind, self.input_size, self.centre_rgb, self.crop)
 
     def maps(self, x: torch.Tensor) -> tuple[np.ndarray, ...]:
         with torch.no_grad():

@@ -245,8 +245,8 @@ def policy_needs(policy: object) -> frozenset[str]:
 TORCHSCRIPT_SUFFIXES = (".pt", ".pth", ".ts", ".torchscript")
 EXPORT_SUFFIXES = (".pt2",)
 NETWORK_SUFFIXES = TORCHSCRIPT_SUFFIXES + EXPORT_SUFFIXES
-NETWORK_FILE_ARGS = ("input", "size", "top_k", "rgb_centred")  # the --policy-arg keys a network file takes
-FEED_KEYS = ("input", "size", "rgb_centred")  # what graspsim.json, a sidecar or the attributes may declare
+NETWORK_FILE_ARGS = ("input", "size", "top_k", "rgb_centred", "crop")  # the --policy-arg keys a network file takes
+FEED_KEYS = ("input", "size", "rgb_centred", "crop")  # what graspsim.json, a sidecar or the attributes may declare
 GRASPSIM_JSON = "graspsim.json"  # the extra file inside a network file that says how to feed it
 DEFAULT_INPUT_KIND = "depth"
 DEFAULT_INPUT_SIZE = 224
@@ -343,6 +343,7 @@ _EXPECTED = {
     "size": "an integer side in pixels, at least 8",
     "top_k": "a positive integer",
     "rgb_centred": "true or false",
+    "crop": "table (the table square resized to the input) or native (the input side in native pixels)",
 }
 
 
@@ -353,6 +354,10 @@ def _checked_value(key: str, value: Any, where: str, spec: str) -> Any:
         ok = isinstance(value, str) and value in CHANNELS
     elif key == "rgb_centred":
         ok = isinstance(value, bool)
+    elif key == "crop":
+        from graspsim.map_adapter import CROP_MODES  # imported already by load_network_file (it needs torch)
+
+        ok = isinstance(value, str) and value in CROP_MODES
     else:
         ok = integer and value >= (8 if key == "size" else 1)
     if not ok:
@@ -438,4 +443,6 @@ def load_network_file(path_text: str, **kwargs: Any) -> Policy:
         top_k=top_k,
         rgb_centred=values.get("rgb_centred"),
         input_source=sources["input"],
+        crop=values.get("crop", "table"),
+        crop_source=sources.get("crop", "by default: nothing declares graspsim_crop"),
     )

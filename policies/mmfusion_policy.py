@@ -13,7 +13,7 @@ from __future__ import annotations
 import torch
 
 from graspsim import GraspPrediction, Observation
-from graspsim.map_adapter import images_needed, prepare_input
+from graspsim.map_adapter import check_crop_mode, images_needed, prepare_input
 from graspsim.toolkit import wrap_angle
 from policies.networks.mmfusion import decode_grid
 
@@ -22,7 +22,9 @@ class GridRegressionPolicy:
     """Any [B, 7, G, G] grid network (policies.networks.mmfusion layout) as a graspsim policy.
 
     predict returns the top_k cells ranked by graspable probability, each as a GraspPrediction in observation
-    pixels with quality = that probability and height = the rectangle's height.
+    pixels with quality = that probability and height = the rectangle's height.  crop: the map adapter's crop
+    mode (graspsim.map_adapter.CROP_MODES): "table" resizes the table square to input_size, "native" cuts
+    input_size native pixels, for weights trained on Cornell-style crops at the dataset's pixel scale.
     """
 
     def __init__(
@@ -34,8 +36,10 @@ class GridRegressionPolicy:
         top_k: int = 1,
         w_max: float | None = None,
         h_max: float | None = None,
+        crop: str = "table",
     ) -> None:
         self.needs = images_needed(input_kind)  # raises for an unknown kind
+        self.crop = check_crop_mode(crop)
         self.inputs = input_kind  # the images the Rig renders for it
         if top_k < 1:
             raise ValueError(f"top_k must be at least 1, got {top_k}")
@@ -51,7 +55,7 @@ class GridRegressionPolicy:
             return self.module(x)[0]
 
     def predict(self, obs: Observation) -> list[GraspPrediction]:
-        x, crop = prepare_input(obs, self.input_kind, self.input_size)
+        x, crop = prepare_input(obs, self.input_kind, self.input_size, crop=self.crop)
         grasps = decode_grid(self.grid(x), self.input_size, self.top_k, self.w_max, self.h_max)
         out = []
         for g in grasps:

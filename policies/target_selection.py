@@ -61,7 +61,16 @@ import torch
 from scipy import ndimage
 
 from graspsim import GraspPrediction, Observation
-from graspsim.map_adapter import WIDTH_UNIT_PX, Crop, filter_maps, find_peaks, normalise_depth, table_crop
+from graspsim.map_adapter import (
+    WIDTH_UNIT_PX,
+    Crop,
+    check_crop_mode,
+    crop_for,
+    filter_maps,
+    find_peaks,
+    normalise_depth,
+    table_crop,
+)
 from graspsim.toolkit import gripper_max_opening_m, object_families, workspace_mask, world_points, wrap_angle
 from policies.networks.fpn_seg import IMAGENET_MEAN, IMAGENET_STD
 
@@ -339,9 +348,10 @@ def masked_images(
     return gray_f, depth_f
 
 
-def target_crop(obs: Observation, target_mask: np.ndarray, size: int) -> Crop:
-    """The table crop, or a crop of the same side centred on the object if none of it lies inside."""
-    crop = table_crop(obs, size)
+def target_crop(obs: Observation, target_mask: np.ndarray, size: int, mode: str = "table") -> Crop:
+    """The crop of `mode` (graspsim.map_adapter.CROP_MODES: the table square, or `size` native pixels around
+    the work area's centre), or one of the same side centred on the object if none of it lies inside."""
+    crop = crop_for(obs, size, mode)
     if target_mask[_slice(crop)].any():
         return crop
     rows, cols = np.nonzero(target_mask)
@@ -444,7 +454,9 @@ class TargetGraspPolicy:
         name: str = "drgnet",
         top_k: int = 1,
         config: TargetConfig = TargetConfig(),
+        crop: str = "table",
     ) -> None:
+        self.crop = check_crop_mode(crop)  # DrGNet's input crop; the segmenter keeps its own (segmenter_size)
         if not oracle_mask and segmenter is None:
             raise ValueError("without oracle_mask the policy needs a segmenter to find the target class")
         self.grasp_net = grasp_net.eval()
@@ -475,7 +487,7 @@ class TargetGraspPolicy:
         rng = np.random.default_rng(int(obs.meta.get("rng_seed", 0)))
         selection = isolate_instance(obs, mask, rng, self.config)
         gray, depth = masked_images(obs, selection.target_mask, self.config.g_o, self.config.d_o)
-        crop = target_crop(obs, selection.target_mask, self.input_size)
+        crop = target_crop(obs, selection.target_mask, self.input_size, self.crop)
         x = network_input(gray, depth, crop)
         return Prepared(cls, selection, crop, x, network_mask(selection.target_mask, crop))
 
