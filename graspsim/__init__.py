@@ -20,7 +20,7 @@ if os.environ["MUJOCO_GL"] in ("egl", "osmesa"):
 
 from graspsim.grasp import GraspPose, GraspPrediction  # noqa: E402
 from graspsim.policy import Policy  # noqa: E402
-from graspsim.registry import Paper, PolicyEntry  # noqa: E402
+from graspsim.registry import Paper, PolicyEntry, TrainingRecipe  # noqa: E402
 from graspsim.sensors.observation import Light, Observation  # noqa: E402
 
 __version__ = "0.1.0"
@@ -44,6 +44,7 @@ __all__ = [
     "PolicyEntry",
     "Rig",
     "RunRequest",
+    "TrainingRecipe",
     "__version__",
     "run_attempt",
     "run_protocol",

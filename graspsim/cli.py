@@ -227,6 +227,8 @@ COMMAND_FLAGS: dict[str, tuple[ConfigFlag, ...]] = {
         for row in CONFIG_FLAGS
         if row.section in ("scene", "sensor") and not {"light", "target_rule"} & set(row.fields)
     ),
+    # a dataset renders every level of --lights and labels grasps by floating-gripper trials (no shake)
+    "dataset": tuple(row for row in CONFIG_FLAGS if not {"light", "light_scale", "shake"} & set(row.fields)),
 }
 # why a command refuses a flag it does not take, where the flag exists for another command
 _REFUSED_HINTS: dict[tuple[str, str], str] = {
@@ -734,6 +736,9 @@ COMMANDS: tuple[tuple[str, str], ...] = (
     ("objects", "list the objects of a set (or of every set); --sheet draws them"),
     ("policies", "list the registered policies, their papers and sizes; --bench times them"),
     ("sensitivity", "the benchmark's calibration: success against a ground-truth grasp spoiled along each axis"),
+    ("dataset", "make physics-labelled training data (dataset generate), check its labels against the arm"),
+    ("train", "train a built-in network on a dataset; checkpoints, resumable, a loss log and curve"),
+    ("evaluate", "a policy's Cornell rectangle accuracy on a dataset's held-out split, image- and object-wise"),
 )
 DESCRIPTION = "graspsim: a headless MuJoCo grasping benchmark.\n\ncommands:\n" + "\n".join(
     f"  {name:<12} {about}" for name, about in COMMANDS
@@ -894,8 +899,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"graspsim {graspsim.__version__}")
     parser.add_argument("--debug", action="store_true", help=_DEBUG_HELP)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", help="one of the commands above")
+    from graspsim.commands import dataset, evaluate, train  # they build on this module's helpers
+
     for add in (_add_run, _add_show, _add_render, _add_bench, _add_listings, _add_sensitivity):
         add(sub)
+    for command in (dataset, train, evaluate):
+        command.add(sub)
     for command in sub.choices.values():
         command.formatter_class = _HelpFormatter
         command.allow_abbrev = False  # an abbreviation could silently mean another flag (--light, --lights)

@@ -23,6 +23,12 @@ from graspsim.errors import PolicyError
 if TYPE_CHECKING:
     from importlib.metadata import EntryPoint
 
+    import numpy as np
+    import torch
+
+    from graspsim.map_adapter import Crop
+    from graspsim.sensors.observation import Observation
+
 ENTRY_POINT_GROUP = "graspsim.policies"
 POLICY_INPUTS = ("depth", "rgb", "rgbd", "ground_truth", "none")
 
@@ -44,6 +50,34 @@ class Paper:
         return f"{', '.join(self.authors)}: {text}" if self.authors else text
 
 
+@dataclass
+class TrainingRecipe:
+    """How `graspsim train` trains a built-in network: its fresh module, loss, optimiser and what each batch
+    must carry.  A policy package builds one per network (PolicyEntry.training_factory); the trainer in
+    graspsim.training needs nothing else of the package, so graspsim never imports it.
+
+    loss(batch) runs the module on batch["x"] and returns {"loss": scalar tensor, **named parts}; the batch
+    carries "x", "light" and whatever `needs` names ("maps", "height", "rectangles", "mask", "reference").
+    `trainable` holds further modules trained and saved beside `module` (checkpoint key -> module);
+    checkpoint_extras() adds payload keys (classes, adapter_args, ...); input_fn(obs, crop, context) gives
+    one sample's (C, S, S) float32 input where map_adapter.prepare_input's normalisation is not the
+    network's; `stages` are recipes trained first, in order (a teacher to distil, for instance).
+    """
+
+    module: torch.nn.Module
+    input_kind: str
+    input_size: int
+    loss: Callable[[dict], dict]
+    optimiser: Callable[[list], torch.optim.Optimizer]
+    batch_size: int = 8
+    needs: frozenset[str] = frozenset({"maps"})
+    trainable: dict[str, torch.nn.Module] = field(default_factory=dict)
+    checkpoint_extras: Callable[[], dict] | None = None
+    input_fn: Callable[[Observation, Crop, dict], np.ndarray] | None = None
+    paper: str = ""
+    stages: tuple[TrainingRecipe, ...] = ()
+
+
 @dataclass(frozen=True)
 class PolicyEntry:
     """One registered policy: how to build it and what `graspsim policies` says about it.
@@ -52,8 +86,9 @@ class PolicyEntry:
     `checkpoint` (its factory must refuse to run without trained weights there, raising PolicyError naming the
     path), `parameters` (a callable giving its learned parameters per sub-network, counted without allocating
     them, e.g. on torch's meta device) and `untrained_factory(seed=..., **kwargs)` (the same pipeline on freshly
-    initialised weights, for timing and pipeline tests; never what `--policy NAME` runs).  Every entry cites
-    its `paper` unless it is a `baseline`.
+    initialised weights, for timing and pipeline tests; never what `--policy NAME` runs) and, to be trained by
+    `graspsim train`, `training_factory(**kwargs)` (a TrainingRecipe).  Every entry cites its `paper` unless
+    it is a `baseline`.
     """
 
     name: str
@@ -68,6 +103,7 @@ class PolicyEntry:
     adapter: str | None = None
     parameters: Callable[[], Mapping[str, int]] | None = None
     untrained_factory: Callable[..., Any] | None = None
+    training_factory: Callable[..., TrainingRecipe] | None = None
 
     def __post_init__(self) -> None:
         if not self.name or any(c in self.name for c in ":/\\ ") or self.name.endswith(".py"):
@@ -104,6 +140,12 @@ class PolicyEntry:
                 raise PolicyError(f"policy {self.name!r} registers no untrained_factory")
             return self.make(**kwargs)
         return self.untrained_factory(seed=seed, **kwargs)
+
+    def training_recipe(self, **kwargs: Any) -> TrainingRecipe:
+        """How `graspsim train` trains this policy's network (a fresh module, its loss and optimiser)."""
+        if self.training_factory is None:
+            raise PolicyError(f"policy {self.name!r} registers no training recipe: graspsim train cannot train it")
+        return self.training_factory(**kwargs)
 
 
 _REGISTRY: dict[str, PolicyEntry] | None = None
@@ -152,4 +194,3 @@ def policy_entry(name: str) -> PolicyEntry:
         known = ", ".join(registry) or "none: no package registers any (is graspsim installed, `pip install -e .`?)"
         raise PolicyError(f"no registered policy {name!r}; registered: {known}")
     return registry[name]
-

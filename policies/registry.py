@@ -134,6 +134,7 @@ def _network(name: str, arch: str, kind: str, description: str) -> PolicyEntry:
         adapter=architecture.adapter,
         parameters=_from_factories("count_parameters", architecture, kind),
         untrained_factory=_from_factories("untrained_network_policy", architecture, kind, name),
+        training_factory=_from_factories("training_recipe", architecture, kind, name),
     )
 
 

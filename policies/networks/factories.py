@@ -71,19 +71,26 @@ def wrap_network(
     classes: tuple[str, ...] | None = None,
     oracle_mask: bool = False,
     adapter_args: dict[str, Any] | None = None,
+    crop: str = "table",
+    crop_source: str = "the default",
 ) -> Any:
-    """A module (trained or not) as a policy, through its architecture's adapter."""
+    """A module (trained or not) as a policy, through its architecture's adapter.  crop: the map adapter's
+    crop mode (graspsim.map_adapter.CROP_MODES), "native" for weights trained at a dataset's own pixel scale."""
+    from graspsim.map_adapter import CROP_MODES, MapNetworkPolicy
+
     size = int(size or arch.size)
     if oracle_mask and arch.adapter != "target":
         raise PolicyError(f"policy {name!r}: --oracle-mask applies only to target-class networks (drgnet)")
+    if crop not in CROP_MODES:
+        raise PolicyError(
+            f"policy {name!r}: crop {crop!r} ({crop_source}) is not a crop mode; accepted: {', '.join(CROP_MODES)}"
+        )
     if arch.adapter == "map":
-        from graspsim.map_adapter import MapNetworkPolicy
-
-        return MapNetworkPolicy(module, input_kind, size, name=name, top_k=top_k)
+        return MapNetworkPolicy(module, input_kind, size, name=name, top_k=top_k, crop=crop, crop_source=crop_source)
     if arch.adapter == "grid":
         from policies.mmfusion_policy import GridRegressionPolicy
 
-        return GridRegressionPolicy(module, input_kind, size, name=name, top_k=top_k, **(adapter_args or {}))
+        return GridRegressionPolicy(module, input_kind, size, name=name, top_k=top_k, crop=crop, **(adapter_args or {}))
     from policies.target_selection import TargetGraspPolicy
 
     return TargetGraspPolicy(
@@ -94,11 +101,18 @@ def wrap_network(
         input_size=size,
         name=name,
         top_k=top_k,
+        crop=crop,
     )
 
 
 def untrained_network_policy(
-    arch: Architecture, input_kind: str, name: str, seed: int = 0, oracle_mask: bool = False, top_k: int = 1
+    arch: Architecture,
+    input_kind: str,
+    name: str,
+    seed: int = 0,
+    oracle_mask: bool = False,
+    top_k: int = 1,
+    crop: str = "table",
 ) -> Any:
     """The network's pipeline on freshly initialised weights (torch seed `seed`).
 
@@ -108,7 +122,17 @@ def untrained_network_policy(
     torch.manual_seed(seed)
     module = build_network(arch, input_kind)
     segmenter = build_segmenter() if arch.adapter == "target" and not oracle_mask else None
-    return wrap_network(arch, input_kind, name, module, top_k, segmenter=segmenter, oracle_mask=oracle_mask)
+    return wrap_network(
+        arch,
+        input_kind,
+        name,
+        module,
+        top_k,
+        segmenter=segmenter,
+        oracle_mask=oracle_mask,
+        crop=crop,
+        crop_source="the crop argument",
+    )
 
 
 def untrained_policy(name: str, seed: int = 0, oracle_mask: bool = False, top_k: int = 1) -> Any:
@@ -145,8 +169,12 @@ def load_network_policy(
     checkpoint: str | None = None,
     top_k: int = 1,
     oracle_mask: bool = False,
+    crop: str | None = None,
 ) -> Any:
-    """The built-in network policy `name`, loaded from its checkpoint (refused, naming the path, without one)."""
+    """The built-in network policy `name`, loaded from its checkpoint (refused, naming the path, without one).
+
+    crop: the map adapter's crop mode; None takes the checkpoint's "crop" key (how its network was trained),
+    else "table"."""
     path = Path(checkpoint) if checkpoint else Path(default_checkpoint)
     if not path.is_file():
         raise PolicyError(
@@ -175,4 +203,22 @@ def load_network_policy(
         classes=tuple(classes) if classes else None,
         oracle_mask=oracle_mask,
         adapter_args=payload.get("adapter_args"),
+        **_crop_choice(crop, payload, path),
     )
+
+
+def _crop_choice(crop: str | None, payload: dict[str, Any], path: Path) -> dict[str, str]:
+    """The crop mode and where it came from: --policy-arg crop, else the checkpoint's "crop", else "table"."""
+    if crop is not None:
+        return {"crop": crop, "crop_source": "--policy-arg crop"}
+    if "crop" in payload:
+        return {"crop": payload["crop"], "crop_source": f"the 'crop' key of checkpoint {path}"}
+    return {"crop": "table", "crop_source": "the default"}
+
+
+def training_recipe(arch: Architecture, input_kind: str, name: str, **kwargs: Any) -> Any:
+    """How `graspsim train` trains the policy `name`'s network: a graspsim.registry.TrainingRecipe from
+    policies/networks/recipes.py, chosen by the architecture's name."""
+    from policies.networks.recipes import recipe_for
+
+    return recipe_for(arch, input_kind, name, **kwargs)
