@@ -920,15 +920,21 @@ def command_parser(parser: argparse.ArgumentParser, name: str) -> argparse.Argum
 
 
 def parse_args(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> argparse.Namespace:
-    """Parse, refusing a flag a command does not take in the command's own words (and why, where known)."""
+    """Parse, refusing a flag a command does not take in the command's own words (and why, where known); a
+    nested command ("dataset generate") is named whole, and its own parser reports."""
     args, extra = parser.parse_known_args(argv)
+    words, own = [], parser
+    while choosers := [a for a in own._actions if isinstance(a, argparse._SubParsersAction)]:
+        words.append(getattr(args, choosers[0].dest))
+        own = choosers[0].choices[words[-1]]
+    command = " ".join(words)
     if extra:
         flag = next((token.split("=")[0] for token in extra if token.startswith("-")), None)
-        hint = _REFUSED_HINTS.get((args.command, flag or ""))
+        hint = _REFUSED_HINTS.get((command, flag or ""))
         message = f"unrecognized arguments: {' '.join(extra)}"
         if flag:
-            message = f"{args.command} takes no {flag} (given: {' '.join(extra)})" + (f"; {hint}" if hint else "")
-        command_parser(parser, args.command).error(message)
+            message = f"{command} takes no {flag} (given: {' '.join(extra)})" + (f"; {hint}" if hint else "")
+        own.error(message)
     if args.command == "show" and args.run_dir is None and args.out is None:
         command_parser(parser, "show").error(
             "the following arguments are required: --out (a PNG file or a folder), unless RUN_DIR is given"
@@ -946,8 +952,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     debug = bool(getattr(args, "debug", False))
     try:
         return int(args.func(args))
-    except KeyboardInterrupt:
-        print("graspsim: interrupted; run the same command again to resume", file=sys.stderr)
+    except KeyboardInterrupt as exc:  # a command's own words on how to go on (its interrupted_hint), if it has them
+        hint = getattr(args, "interrupted_hint", None) or "run the same command again to resume"
+        saved = f" ({_one_line(exc)})" if str(exc) else ""  # what a command saved before it stopped
+        print(f"graspsim: interrupted{saved}; {hint}", file=sys.stderr)
         return 130
     except GraspsimError as exc:
         if debug:

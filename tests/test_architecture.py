@@ -24,7 +24,13 @@ GRASPSIM_DIR = REPO / "graspsim"
 POLICIES_DIR = REPO / "policies"
 # graspsim modules a policy may import: the package itself (names in __all__), and the public modules for
 # policy writers
-PUBLIC_MODULES = {"graspsim.errors", "graspsim.map_adapter", "graspsim.registry", "graspsim.toolkit"}
+PUBLIC_MODULES = {
+    "graspsim.checkpoint",
+    "graspsim.errors",
+    "graspsim.map_adapter",
+    "graspsim.registry",
+    "graspsim.toolkit",
+}
 MAX_FUNCTION_LINES = 60
 
 

@@ -2,8 +2,10 @@
 
 Each case runs `main([...])` in this process (a few run as a user would, in a subprocess) and must exit
 non-zero with exactly one line on stderr that names the flag and the value, no traceback, and no run directory.
-The table is derived from the parser's own actions, so a flag added without a bad-value case fails
-`test_every_flag_has_a_case`.
+The table is derived from the parser's own actions, walked down nested commands ("dataset generate"), so a flag
+or a command added without a bad-value case fails `test_every_flag_has_a_case`.  The dataset, training and
+evaluation commands get a tiny dataset, so a case reaches their checks of the data; every case must be refused
+before any scene is generated or any step trained.
 """
 
 from __future__ import annotations
@@ -15,11 +17,34 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from test_evaluate import write_tiny_dataset
 
-from graspsim.cli import _light_levels, _non_negative_int, _positive_int, build_parser, command_parser, main
+from graspsim import cli
+from graspsim.cli import _light_levels, _non_negative_int, _positive_int, build_parser, main
+from graspsim.commands import dataset as dataset_command
+from graspsim.commands import evaluate as evaluate_command
+from graspsim.commands import train as train_command
+from graspsim.commands.dataset import AGREEMENT_INTERRUPTED as AGREEMENT_HINT
+from graspsim.commands.evaluate import INTERRUPTED_HINT as EVALUATE_HINT
+from graspsim.commands.train import INTERRUPTED_HINT as TRAIN_HINT
+from graspsim.commands.train import _non_negative_float, _positive_float, _probability, _zoom_range
+
+
+def _choosers(parser: argparse.ArgumentParser) -> list[argparse._SubParsersAction]:
+    return [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+
+
+def _command_paths(parser: argparse.ArgumentParser, above: tuple[str, ...] = ()) -> list[str]:
+    """Every command a user runs, a nested one as its words ("dataset generate"): the parsers without actions."""
+    paths = []
+    for chooser in _choosers(parser):
+        for name, child in chooser.choices.items():
+            paths += _command_paths(child, (*above, name)) if _choosers(child) else [" ".join((*above, name))]
+    return paths
+
 
 PARSER = build_parser()
-COMMANDS = tuple(PARSER._subparsers._group_actions[0].choices)  # type: ignore[union-attr]
+COMMANDS = tuple(_command_paths(PARSER))
 SKIPPED = {"-h", "--help", "--debug"}  # the help flag takes no value; --debug changes no behaviour but tracebacks
 
 # flags whose values are free text: the bad values a user might type, and what the message must name
@@ -33,6 +58,8 @@ TEXT_CASES: dict[str, tuple[str, ...]] = {
     "--set": ("no_such_set",),
     "--points": ("spin=1", "rotation=abc", "rotation=200", "shift"),
     "--skip": ("physics", "render,bogus"),
+    "--data": ("/nowhere/dataset", "a_file", "a_dir"),  # a_dir: a folder without a manifest.json
+    "--device": ("bogus", "cuda:99"),
 }
 # out-of-range numbers for float config flags (a float that parses but that the config refuses)
 FLOAT_CASES: dict[str, tuple[str, ...]] = {
@@ -42,15 +69,37 @@ FLOAT_CASES: dict[str, tuple[str, ...]] = {
     "--lift-height": ("-1", "0", "0.5"),  # 0.5 m: above the arm's own lift
     "--hold": ("-1", "0", "nan"),
     "--protective-stop": ("-1", "0", "nan"),
+    "--test-fraction": ("-0.1", "1", "nan"),
 }
-# flags that name a place: a value that cannot be that place
-PATH_CASES: dict[tuple[str, str], str] = {
-    ("run", "--out"): "a_file",
-    ("render", "--out"): "a_file",
-    ("show", "--out"): "a_file/attempt.png",
-    ("objects", "--sheet"): "a_file/sheet.png",
-    ("sensitivity", "--out"): "a_file",
-    ("bench", "--out"): "a_file/bench.json",
+# bad values by the flag's argparse type
+TYPE_CASES: dict[object, tuple[str, ...]] = {
+    _positive_int: ("abc", "0", "-2", "1.5"),
+    _non_negative_int: ("abc", "-1", "2.5"),
+    float: ("abc",),
+    _light_levels: ("normal,Z", "", "bright"),
+    _positive_float: ("abc", "0", "-1", "nan", "inf"),
+    _non_negative_float: ("abc", "-1", "nan", "inf"),
+    _probability: ("abc", "-0.1", "1.5", "nan"),
+    _zoom_range: ("abc", "0-1", "1.2-0.9", "0.9-x", "1-inf"),
+}
+# values bad for one command's flag: places that cannot be written, values that exist but not for it
+# (a_file: a file; a_dir: a folder; TINY: the tiny dataset, whose lights are normal and D)
+COMMAND_CASES: dict[tuple[str, str], tuple[str, ...]] = {
+    ("run", "--out"): ("a_file",),
+    ("render", "--out"): ("a_file",),
+    ("show", "--out"): ("a_file/attempt.png",),
+    ("objects", "--sheet"): ("a_file/sheet.png",),
+    ("sensitivity", "--out"): ("a_file",),
+    ("bench", "--out"): ("a_file/bench.json",),
+    ("dataset generate", "--out"): ("a_file", "TINY"),  # TINY: a dataset of other settings
+    ("dataset agreement", "--out"): ("a_file/agreement.json", "a_dir"),
+    ("train", "--policy"): ("oracle",),  # registered, but no network to train
+    ("train", "--lights"): ("A",),
+    ("train", "--rotation-deg"): ("200",),
+    ("train", "--out"): ("a_file",),
+    ("train", "--checkpoint"): ("a_file/ggcnn.pt", "a_dir"),
+    ("evaluate", "--lights"): ("A",),
+    ("evaluate", "--out"): ("a_file/evaluate.json", "a_dir"),
 }
 
 
@@ -65,8 +114,16 @@ class Case:
         return f"{self.command} {' '.join(self.args)}"
 
 
+def command_parser(command: str) -> argparse.ArgumentParser:
+    """The parser of a command path: its errors and help name the command."""
+    parser = PARSER
+    for word in command.split():
+        parser = _choosers(parser)[0].choices[word]
+    return parser
+
+
 def _flags(command: str) -> dict[str, argparse.Action]:
-    parser = command_parser(PARSER, command)
+    parser = command_parser(command)
     return {flag: a for a in parser._actions for flag in a.option_strings[:1] if flag not in SKIPPED}
 
 
@@ -76,27 +133,17 @@ def _typed_values(action: argparse.Action) -> tuple[str, ...]:
         return ("=x",)  # a switch given a value
     if action.choices:
         return ("bogus",)
-    if action.type is _positive_int:
-        return ("abc", "0", "-2", "1.5")
-    if action.type is _non_negative_int:
-        return ("abc", "-1", "2.5")
-    if action.type is float:
-        return ("abc",)
-    if action.type is _light_levels:
-        return ("normal,Z", "", "bright")
-    return ()
+    return TYPE_CASES.get(action.type, ())
 
 
 def _cases_of(command: str, flag: str, action: argparse.Action) -> list[Case]:
     values = _typed_values(action) + FLOAT_CASES.get(flag, ()) + TEXT_CASES.get(flag, ()) * (action.type is None)
     cases = []
-    for value in values:
+    for value in values + COMMAND_CASES.get((command, flag), ()):
         if value.startswith("="):
             cases.append(Case(command, flag, (f"{flag}{value}",), value[1:]))
         else:
             cases.append(Case(command, flag, (flag, value), value))
-    if (command, flag) in PATH_CASES:
-        cases.append(Case(command, flag, (flag, PATH_CASES[command, flag]), PATH_CASES[command, flag]))
     return cases
 
 
@@ -107,11 +154,26 @@ def _foreign_cases(command: str) -> list[Case]:
     return [Case(command, flag, (flag, "7"), flag) for flag in others]  # "7" may be read as RUN_DIR
 
 
+# each required flag left out of the command's BASE (the others given): refused, naming it
 MISSING = [
     Case("run", "--policy", (), "--policy"),  # no policy
     Case("render", "--out", (), "--out"),
     Case("show", "--out", (), "--out"),  # neither --out nor RUN_DIR
     Case("sensitivity", "--out", (), "--out"),
+    Case("dataset", "ACTION", (), "ACTION"),  # `graspsim dataset` without generate or agreement
+    Case("dataset generate", "--scenes", (), "--scenes"),
+    Case("dataset generate", "--out", (), "--out"),
+    Case("dataset agreement", "--data", (), "--data"),
+    Case("train", "--policy", (), "--policy"),
+    Case("train", "--data", (), "--data"),
+    Case("train", "--epochs", (), "--epochs"),
+    Case("evaluate", "--policy", (), "--policy"),
+    Case("evaluate", "--data", (), "--data"),
+]
+# what no single flag's value says is wrong: a combination, refused before any work
+COMBINATIONS = [
+    Case("train", "--resume", ("--resume",), "last.pt"),  # nothing in OUT to resume
+    Case("dataset", "ACTION", ("bogus",), "bogus"),  # neither generate nor agreement
 ]
 
 
@@ -121,17 +183,28 @@ def all_cases() -> list[Case]:
         for flag, action in _flags(command).items():
             cases += _cases_of(command, flag, action)
         cases += _foreign_cases(command)
-    return cases
+    return cases + COMBINATIONS
 
 
 CASES = all_cases()
-# what each command needs to get past its required flags, so only the case's own flag is wrong
+# what each command needs to get past its required flags, so only the case's own flag is wrong; what could
+# do work if a case were wrongly accepted is kept small (one scene, one worker, one step)
 BASE = {
     "run": ("--policy", "oracle", "--out", "OUT"),
     "render": ("--out", "OUT"),
     "show": ("--out", "OUT/a.png"),
     "sensitivity": ("--out", "OUT"),
+    "dataset generate": ("--scenes", "1", "--workers", "1", "--out", "OUT"),
+    "dataset agreement": ("--data", "TINY", "--grasps", "1", "--workers", "1"),
+    "train": ("--policy", "ggcnn", "--data", "TINY", "--epochs", "1", "--max-steps", "1", "--out", "OUT"),
+    "evaluate": ("--policy", "random", "--data", "TINY"),  # the oracle cannot lay out hand-built scenes
 }
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Nine scenes under normal and D light (tests/test_evaluate.py's), for the commands that read a dataset."""
+    return write_tiny_dataset(tmp_path_factory.mktemp("tiny") / "dataset")
 
 
 def _exit_code(argv: list[str]) -> int:
@@ -141,46 +214,65 @@ def _exit_code(argv: list[str]) -> int:
         return int(exc.code or 0)
 
 
-def _check(case: Case, argv: list[str], tmp_path: Path, code: int, err: str) -> None:
+def _place(token: str, tmp_path: Path, tiny: Path) -> str:
+    """A token of the table as the command gets it: OUT, a_file and a_dir under tmp_path, TINY the dataset."""
+    if token == "TINY":
+        return str(tiny)
+    if token.startswith(("a_file", "a_dir")):
+        return str(tmp_path / token)
+    return token.replace("OUT", str(tmp_path / "OUT"))
+
+
+def _check(case: Case, tmp_path: Path, tiny: Path, code: int, err: str) -> None:
     lines = [line for line in err.splitlines() if line.strip()]
     assert code != 0, f"{case}: accepted"
     assert len(lines) == 1, f"{case}: {lines}"
     assert "Traceback" not in err
-    assert case.flag in lines[0] and case.value in lines[0], f"{case}: {lines[0]}"
-    assert not (tmp_path / "OUT").is_dir(), f"{case}: a run directory was made"
+    value = _place(case.value, tmp_path, tiny)
+    assert case.flag in lines[0] and value in lines[0], f"{case}: {lines[0]}"
+    assert not (tmp_path / "OUT").exists(), f"{case}: a run directory was made"
 
 
-def _argv(case: Case, tmp_path: Path, base: bool = True) -> list[str]:
+def _argv(case: Case, tmp_path: Path, tiny: Path, given: tuple[str, ...]) -> list[str]:
     (tmp_path / "a_file").write_text("not a directory")
-    given = BASE.get(case.command, ()) if base else ()
-    return [a.replace("OUT", str(tmp_path / "OUT")) for a in (case.command, *given)] + [
-        str(tmp_path / a) if a.startswith("a_file") else a for a in case.args
-    ]
+    (tmp_path / "a_dir").mkdir(exist_ok=True)
+    return [*case.command.split(), *(_place(a, tmp_path, tiny) for a in (*given, *case.args))]
+
+
+def _without(flag: str, argv: tuple[str, ...]) -> tuple[str, ...]:
+    """argv without the flag and its value."""
+    at = argv.index(flag) if flag in argv else len(argv)
+    return argv[:at] + argv[at + 2 :]
 
 
 def test_every_flag_has_a_case():
-    """Each flag of each command gets at least one bad value, so no flag is left untested."""
+    """Each flag of each command gets at least one bad value, and each required one a MISSING case, so no flag
+    is left untested; the nested commands are among those walked."""
+    assert {"dataset generate", "dataset agreement", "train", "evaluate"} <= set(COMMANDS), COMMANDS
+    missing = {(case.command, case.flag) for case in MISSING}
     for command in COMMANDS:
         for flag, action in _flags(command).items():
             assert _cases_of(command, flag, action), f"{command} {flag}: no bad value in the table"
+            assert not action.required or (command, flag) in missing, f"{command} {flag}: no MISSING case"
+        assert not any(a.required for a in _flags(command).values()) or command in BASE, f"{command}: no BASE"
     assert len(CASES) + len(MISSING) >= 150, len(CASES)
 
 
 @pytest.mark.parametrize("case", CASES, ids=str)
-def test_a_bad_flag_is_one_sentence(case, tmp_path, capsys, monkeypatch):
+def test_a_bad_flag_is_one_sentence(case, tmp_path, tiny, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)  # a default --out would land here
-    argv = _argv(case, tmp_path)
-    code = _exit_code(argv)
+    code = _exit_code(_argv(case, tmp_path, tiny, BASE.get(case.command, ())))
     captured = capsys.readouterr()
-    _check(case, argv, tmp_path, code, captured.err)
+    _check(case, tmp_path, tiny, code, captured.err)
     assert not (tmp_path / "runs").exists(), case
 
 
 @pytest.mark.parametrize("case", MISSING, ids=str)
-def test_a_missing_flag_is_one_sentence(case, tmp_path, capsys):
-    code = _exit_code([case.command])
+def test_a_missing_flag_is_one_sentence(case, tmp_path, tiny, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    code = _exit_code(_argv(case, tmp_path, tiny, _without(case.flag, BASE.get(case.command, ()))))
     err = capsys.readouterr().err
-    _check(case, [case.command], tmp_path, code, err)
+    _check(case, tmp_path, tiny, code, err)
     assert "required" in err
 
 
@@ -219,9 +311,50 @@ def test_as_a_user_types_it(tmp_path, argv, flag, value):
     assert not (tmp_path / "OUT").exists()
 
 
-def test_an_unexpected_error_is_one_line_unless_debug(monkeypatch, capsys):
-    import graspsim.cli as cli
+def test_a_nested_command_is_named_whole(capsys, tmp_path):
+    """A flag another command takes is refused in the nested command's words, by its own parser."""
+    assert _exit_code(["dataset", "generate", "--scenes", "1", "--out", str(tmp_path / "OUT"), "--policy", "x"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("graspsim dataset generate: error: dataset generate takes no --policy (given: --policy x)")
+    assert not (tmp_path / "OUT").exists()
 
+
+def test_train_refuses_a_folder_holding_a_run_unless_resumed(tiny, tmp_path, capsys):
+    """A second `train` into a run folder would overwrite its save: refused before anything is written."""
+    run = tmp_path / "run"
+    (run / "stage1").mkdir(parents=True)
+    (run / "stage1" / "last.pt").write_bytes(b"")  # a recipe's stage counts: its save is the run's too
+    argv = ["train", "--policy", "ggcnn", "--data", str(tiny), "--epochs", "1", "--out", str(run)]
+    assert _exit_code(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "--out" in err and str(run) in err and "--resume" in err
+    assert sorted(p.name for p in run.rglob("*")) == ["last.pt", "stage1"]
+
+
+@pytest.mark.parametrize(
+    "module, name, argv, hint",
+    [
+        (train_command, "cmd_train", ["train", "--policy", "ggcnn", "--data", "TINY", "--epochs", "1"], TRAIN_HINT),
+        (evaluate_command, "cmd_evaluate", ["evaluate", "--policy", "random", "--data", "TINY"], EVALUATE_HINT),
+        (dataset_command, "cmd_agreement", ["dataset", "agreement", "--data", "TINY"], AGREEMENT_HINT),
+        (cli, "cmd_run", ["run", "--policy", "oracle"], "run the same command again to resume"),
+    ],
+    ids=["train", "evaluate", "dataset agreement", "run"],
+)
+def test_an_interrupted_command_says_how_to_go_on(module, name, argv, hint, tiny, tmp_path, capsys, monkeypatch):
+    """Ctrl-C: one line in the command's own words (train goes on only with --resume), with what it saved."""
+
+    def interrupted(args):
+        raise KeyboardInterrupt("saved RUN_DIR/last.pt at step 3")
+
+    monkeypatch.setattr(module, name, interrupted)  # main builds its parser anew, whose func is this one
+    assert main([_place(a, tmp_path, tiny) for a in argv]) == 130
+    err = capsys.readouterr().err
+    assert err.splitlines() == [f"graspsim: interrupted (saved RUN_DIR/last.pt at step 3); {hint}"]
+    assert ("--resume" in err) == (name == "cmd_train")
+
+
+def test_an_unexpected_error_is_one_line_unless_debug(monkeypatch, capsys):
     def broken(args):
         raise ZeroDivisionError("a bug in a command")
 

@@ -223,6 +223,19 @@ def test_drgnet_input_names_a_target_it_cannot_find():
         recipes_paper.drgnet_input(obs, crop, {**LABELS, "target": "pen"})
 
 
+def test_drgnet_refuses_a_crop_its_target_left_and_learns_only_the_targets_grasps():
+    """An augmentation that moves the box out of the crop gives a ValueError (the trainer then redraws); the
+    positives it learns in clutter are the target's alone (its neighbour is masked out of its input)."""
+    from graspsim.map_adapter import Crop
+
+    obs = scene_observation()
+    with pytest.raises(ValueError, match="box_red.*outside the crop"):
+        recipes_paper.drgnet_input(obs, Crop(0, 0, 90, 300), LABELS)  # the box spans rows 100-130
+    keep = recipes_paper.drgnet_input.grasp_filter
+    assert keep({"object_id": "box_red", "success": True}, LABELS)
+    assert not keep({"object_id": "mug_blue", "success": True}, LABELS)
+
+
 # ---- grid regressor and BCMFN (too large to train here: one step checks the recipe) ------------------------
 
 

@@ -8,25 +8,33 @@ import csv
 import hashlib
 import json
 import math
+from collections.abc import Callable
 from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
 
+import cv2
 import numpy as np
 import pytest
 import torch
+from torch.nn import functional
 
 from graspsim.dataset import store
 from graspsim.errors import SpecError
 from graspsim.grasp import decode_maps
 from graspsim.rectangles import GraspRectangle
-from graspsim.registry import policy_entry
+from graspsim.registry import TrainingRecipe, policy_entry
 from graspsim.sensors.observation import Observation
 from graspsim.training.samples import (
     NO_AUGMENTATION,
     Augmentation,
     SampleSource,
     SampleSpec,
+    UnusableSampleError,
     affine_about,
     collate,
+    training_batch,
+    validation_batches,
 )
 from graspsim.training.trainer import TrainingRun, TrainSettings, load_checkpoint, train
 
@@ -286,3 +294,205 @@ def test_graspsim_run_executes_the_shipped_checkpoint(trained_run: Path, tmp_pat
     assert main([*argv, "--out", str(tmp_path / "attempts"), "--quiet", "--allow-errors"]) == 0
     (record,) = [json.loads(line) for line in (tmp_path / "attempts" / "attempts.jsonl").read_text().splitlines()]
     assert record["error"] is None and record["prediction"] is not None  # the trained network predicted
+
+
+# ---- recipe stages on --resume, epoch-aware optimisers, per-recipe positives and refused samples ----------
+
+
+def _stub_entry(make_recipe: Callable[[], TrainingRecipe]) -> SimpleNamespace:
+    """A registry row for a test recipe (TrainingRun reads .architecture, train() .training_recipe())."""
+    return SimpleNamespace(architecture="ggcnn", training_recipe=make_recipe)
+
+
+def _staged_recipe() -> TrainingRecipe:
+    """A 1-step-per-epoch teacher stage (batch 4), then a student (batch 1) distilling from it frozen."""
+    teacher = torch.nn.Conv2d(1, 1, 3, padding=1)
+    student = torch.nn.Conv2d(1, 4, 3, padding=1)
+
+    def teacher_loss(batch: dict) -> dict:
+        return {"loss": functional.mse_loss(teacher(batch["x"]), 0.5 * batch["x"])}
+
+    def student_loss(batch: dict) -> dict:
+        with torch.no_grad():
+            target = teacher(batch["x"])
+        out = student(batch["x"])
+        return {"loss": functional.mse_loss(out[:, :1], target) + functional.mse_loss(out, batch["maps"])}
+
+    stage = TrainingRecipe(teacher, "depth", 32, teacher_loss, lambda p: torch.optim.Adam(p, lr=1e-2), batch_size=4)
+    return TrainingRecipe(
+        student, "depth", 32, student_loss, lambda p: torch.optim.Adam(p, lr=1e-2), batch_size=1, stages=(stage,)
+    )
+
+
+def test_a_resume_past_a_finished_stage_loads_its_trained_weights(
+    dataset_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from graspsim.training import trainer
+
+    built: list[tuple[TrainingRecipe, dict[str, torch.Tensor]]] = []
+
+    def make_recipe() -> TrainingRecipe:
+        recipe = _staged_recipe()
+        built.append((recipe, {k: v.clone() for k, v in recipe.stages[0].module.state_dict().items()}))
+        return recipe
+
+    monkeypatch.setattr(trainer, "policy_entry", lambda name: _stub_entry(make_recipe))
+    out = tmp_path / "staged"
+    stopped = train(_settings(dataset_dir, out, epochs=1, batch_size=None, stop_after_steps=2))
+    assert not stopped["finished"] and json.loads((out / "stage1" / "run.json").read_text())["finished"]
+    saved = load_checkpoint(out / "stage1" / "last.pt")["state_dict"]
+    resumed = train(_settings(dataset_dir, out, epochs=1, batch_size=None, resume=True))
+    assert resumed["finished"] and resumed["training"]["step"] == 4
+    recipe, fresh = built[1]
+    teacher = recipe.stages[0].module.state_dict()
+    assert all(torch.equal(teacher[k].contiguous(), saved[k]) for k in saved)  # the trained teacher, in place
+    assert not all(torch.equal(fresh[k], saved[k]) for k in saved)  # not the fresh init it was built with
+
+
+def test_the_trainer_tells_an_epoch_aware_optimiser_its_epoch_also_on_resume(dataset_dir: Path, tmp_path: Path) -> None:
+    from policies.networks.recipes_paper import BCMFN_JACQUARD_STEPS_PER_EPOCH, WarmupStepAdamW
+
+    def make_recipe() -> TrainingRecipe:
+        module = torch.nn.Conv2d(1, 4, 3, padding=1)
+        loss = lambda batch: {"loss": functional.mse_loss(module(batch["x"]), batch["maps"])}  # noqa: E731
+        return TrainingRecipe(module, "depth", 32, loss, lambda p: WarmupStepAdamW(p, lr=1e-3), batch_size=1)
+
+    out, entry = tmp_path / "schedule", _stub_entry(make_recipe)
+    run = TrainingRun(_settings(dataset_dir, out, batch_size=None, stop_after_steps=1), entry, make_recipe(), out, "x")
+    assert run.steps == 4 and run.optimiser.param_groups[0]["steps_per_epoch"] == 4
+    run.run()
+    older = load_checkpoint(out / "last.pt")  # as a trainer that never told it wrote it
+    older["optimiser_state"]["param_groups"][0]["steps_per_epoch"] = BCMFN_JACQUARD_STEPS_PER_EPOCH
+    torch.save(older, out / "last.pt")
+    again = TrainingRun(_settings(dataset_dir, out, batch_size=None, resume=True), entry, make_recipe(), out, "x")
+    again.restore()
+    group = again.optimiser.param_groups[0]
+    assert group["steps_per_epoch"] == 4 and group["scheduled_steps"] == 1
+    assert group["lr"] == pytest.approx(1e-3 * 2 / 4)  # step 1 of a one-epoch (4-step) warm-up
+
+
+def _clutter_dataset(root: Path) -> Path:
+    """Two boxes a scene (instances 1 and 2), each with a positive grasp; the target is the right one."""
+    for index in range(2):
+        boxes = [_box_pixels(50.0, 64.0, 0.0), _box_pixels(110.0, 64.0, math.pi / 2)]
+        depth = np.where(boxes[0] | boxes[1], 0.95, 1.0).astype(np.float32)
+        rgb = np.full((H, W, 3), 110, np.uint8)
+        rgb[boxes[0]], rgb[boxes[1]] = (200, 40, 40), (40, 40, 200)
+        mask = (boxes[0] * 1 + boxes[1] * 2).astype(np.uint16)
+        grasps = [
+            {"object_id": "left", "kind": "antipodal", "success": True, "rectangle": _rect(50.0, math.pi / 2)},
+            {"object_id": "right", "kind": "antipodal", "success": True, "rectangle": _rect(110.0, 0.0)},
+        ]
+        labels = {
+            "scene": index,
+            "seed": 0,
+            "layout": "clutter",
+            "target": "right",
+            "objects": [
+                {"object_id": "left", "family": "box", "instance": 1},
+                {"object_id": "right", "family": "box", "instance": 2},
+            ],
+            "camera": {"name": "synthetic", "width": W, "height": H, "K": K, "T_world_cam": T_WORLD_CAM},
+            "workspace_px": [16.0, 8.0, 143.0, 119.0],
+            "grasps": grasps,
+        }
+        store.write_scene(root, index, {"normal": rgb}, depth, mask, labels)
+    manifest = {
+        "format": store.FORMAT,
+        "command": "synthetic clutter",
+        "lights": ["normal"],
+        "objects": [{"id": "left", "family": "box"}, {"id": "right", "family": "box"}],
+        "split": {"object": {"train": ["left", "right"], "test": []}, "image": {"train": [0, 1], "test": []}},
+    }
+    store.write_json(root / store.MANIFEST, manifest)
+    return root
+
+
+def _rect(u: float, angle: float) -> dict[str, float]:
+    return {"u": u, "v": 64.0, "angle": angle, "width": BOX_WIDTH + 10.0, "height": 10.0}
+
+
+def test_drgnet_learns_only_its_targets_grasps_in_clutter(tmp_path: Path) -> None:
+    from graspsim.map_adapter import table_crop
+
+    root = _clutter_dataset(tmp_path / "clutter")
+    recipe = policy_entry("drgnet").training_recipe()
+    run = TrainingRun(_settings(root, tmp_path / "run", policy="drgnet"), policy_entry("drgnet"), recipe, tmp_path, "d")
+    assert run.train.spec.grasp_filter is not None
+    win = run.train.window(0)
+    assert len(win.positives) == 1 and win.positives[0].u + win.origin[0] == pytest.approx(110.0)
+    quality = run.train.sample(0, None)["maps"][0]
+    crop = table_crop(run.train._observation(win, None, win.depth, None, "normal"), 300)
+    instances = crop.cut(win.mask.astype(np.uint16), cv2.INTER_NEAREST)
+    assert quality.sum() > 50 and (instances[quality > 0] == 2).mean() >= 0.95  # on the target, none on its neighbour
+
+
+def _refusing_source(dataset_dir: Path, refuse: Callable[[dict], bool]) -> SampleSource:
+    """Depth samples through an input_fn that raises ValueError where refuse(context) says so."""
+
+    def input_fn(obs: Observation, crop: Any, context: dict) -> np.ndarray:
+        if refuse(context):
+            raise ValueError("target outside the crop")
+        return crop.cut(obs.depth, cv2.INTER_NEAREST)[None]
+
+    dataset = store.Dataset.open(dataset_dir)
+    spec = SampleSpec("depth", 64, frozenset({"maps"}), input_fn=input_fn)
+    augmentation = Augmentation(rotation_deg=180.0)
+    return SampleSource(dataset, dataset.split("image", "train")[:4], spec, ["normal"], augmentation)
+
+
+def test_a_refused_sample_is_drawn_again_from_the_same_generator(dataset_dir: Path) -> None:
+    calls: list[int] = []
+
+    def first_three(context: dict) -> bool:
+        if not context["training"]:
+            return False  # the unaugmented sample is usable
+        calls.append(1)
+        return len(calls) % 4 != 0  # every fourth augmentation draw is usable
+
+    source = _refusing_source(dataset_dir, first_three)
+    a = source.sample(1, np.random.default_rng(3))
+    assert len(calls) == 4
+    b = source.sample(1, np.random.default_rng(3))
+    assert np.array_equal(a["x"], b["x"]) and np.array_equal(a["maps"], b["maps"])  # deterministic redraws
+    unaugmented = source.sample(1, None)
+    assert not np.array_equal(a["x"], unaugmented["x"])  # the fourth draw is augmented, not the fallback
+
+
+def test_a_sample_refused_every_time_is_left_out_of_its_batch(dataset_dir: Path) -> None:
+    source = _refusing_source(dataset_dir, lambda context: context["labels"]["scene"] == source.scenes[0])
+    batch = training_batch(source, 0, 0, 0, 4)
+    assert len(batch["light"]) == 3 and batch["x"].shape[0] == 3
+    assert len(validation_batches(source, 4)[0]["light"]) == 3
+    refuse_all = _refusing_source(dataset_dir, lambda context: True)
+    with pytest.raises(RuntimeError, match="refused every sample"):
+        training_batch(refuse_all, 0, 0, 0, 4)
+    with pytest.raises(UnusableSampleError, match="outside the crop"):
+        refuse_all.sample(0, None)
+
+
+def test_the_shipped_checkpoint_names_its_codec_and_half_means_float16(
+    trained_run: Path, dataset_dir: Path, tmp_path: Path
+) -> None:
+    assert torch.load(trained_run / "ggcnn.pt", weights_only=True)["weights"] == "float32"  # 0.25 MB fits
+    half = train(_settings(dataset_dir, tmp_path / "half", epochs=1, limit_scenes=2, half=True))
+    payload = torch.load(Path(half["checkpoint"]), weights_only=True)
+    assert payload["weights"] == "float16" and payload["state_dict"]["conv1.weight"].dtype == torch.float16
+    policy_entry("ggcnn").make(checkpoint=half["checkpoint"])
+
+
+def test_lahnet_ships_int8_under_10_mb_and_loads_as_its_policy(dataset_dir: Path, tmp_path: Path) -> None:
+    from graspsim.checkpoint import decode_state_dict
+
+    entry = policy_entry("lahnet")
+    recipe = entry.training_recipe()
+    run = TrainingRun(_settings(dataset_dir, tmp_path, policy="lahnet"), entry, recipe, tmp_path, "lahnet")
+    path = run.ship()  # untrained, but the codec does not care: 6.84 M parameters are 13.7 MB in float16
+    assert path.stat().st_size < 10_000_000
+    payload = torch.load(path, weights_only=True)
+    assert (
+        payload["weights"] == "int8-per-channel" and payload["loss_state_dict"]["log_alpha_gd"].dtype == torch.float16
+    )
+    policy = entry.make(checkpoint=str(path))
+    decoded = decode_state_dict(payload["state_dict"])
+    assert all(torch.equal(policy.module.state_dict()[k].float(), v) for k, v in decoded.items())

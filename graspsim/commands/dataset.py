@@ -10,9 +10,12 @@ from pathlib import Path
 from typing import Any
 
 from graspsim import cli
+from graspsim.errors import SpecError
 
 GENERATE_HELP = "scenes rendered under each light level, their grasps labelled by floating-gripper trials"
 AGREEMENT_HELP = "re-execute labelled grasps on the full arm and count how often its verdict is the label"
+# what `graspsim` says on Ctrl-C (cli.main): the comparison is written only once every grasp is re-executed
+AGREEMENT_INTERRUPTED = "nothing was written (the result is written once every grasp is re-executed)"
 
 
 def add(sub: Any) -> None:
@@ -49,17 +52,54 @@ def add(sub: Any) -> None:
     agreement.add_argument("--seed", type=cli._non_negative_int, default=0, metavar="N", help="which grasps")
     agreement.add_argument("--out", help="write the result as JSON here")
     agreement.add_argument("--quiet", action="store_true", help="no progress bar")
-    agreement.set_defaults(func=cmd_agreement)
+    agreement.set_defaults(func=cmd_agreement, interrupted_hint=AGREEMENT_INTERRUPTED)
     for parser in (generate, agreement):
         parser.formatter_class = cli._HelpFormatter
         parser.allow_abbrev = False
         parser.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help="show the full traceback")
 
 
+def open_data(path: str | Path, flag: str = "--data") -> Any:
+    """The dataset at `path` (graspsim.dataset.store.Dataset), or one sentence naming the flag and the folder
+    with what is wrong in it (its manifest missing or broken)."""
+    from graspsim.dataset.store import Dataset
+
+    try:
+        return Dataset.open(path)
+    except SpecError as exc:
+        if exc.field == flag:
+            raise
+        raise SpecError("command line", flag, str(path), f"is not a graspsim dataset: {exc}") from None
+
+
+def file_out(path: str | Path, flag: str) -> Path:
+    """A file to write at the end of the work, refused before it: under a file, or a folder itself."""
+    path = cli.check_out(Path(path), flag, folder=False)
+    if path.is_dir():
+        raise SpecError("command line", flag, str(path), "is a folder, and this writes a file")
+    return path
+
+
 def cmd_agreement(args: argparse.Namespace) -> int:
     from graspsim.dataset.agreement import run_agreement
 
+    open_data(args.data)  # the dataset first: the default --out lies in it
+    if args.out is not None:
+        file_out(args.out, "--out")
     return run_agreement(args)
+
+
+def _open_output(out: Path, request: Any) -> None:
+    """The dataset folder, refused (naming --out) where it holds a dataset of other settings, before the bar."""
+    from graspsim.dataset.generate import open_output
+    from graspsim.dataset.store import MANIFEST
+
+    try:
+        open_output(out, request)
+    except SpecError as exc:
+        if exc.source != str(out / MANIFEST):
+            raise
+        raise SpecError("command line", "--out", str(out), f"holds another dataset: {exc.reason}") from None
 
 
 def cmd_generate(args: argparse.Namespace) -> int:
@@ -79,6 +119,7 @@ def cmd_generate(args: argparse.Namespace) -> int:
         test_fraction=args.test_fraction,
         command=shlex.join(["graspsim", *sys.argv[1:]]),
     )
+    _open_output(out, request)  # generate() opens it again, finding the same manifest
     with tqdm(total=args.scenes, disable=args.quiet, unit="scene", dynamic_ncols=True, file=sys.stderr) as bar:
         bar.update(0)
 

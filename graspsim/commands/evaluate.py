@@ -6,12 +6,14 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
 from typing import Any
 
 from graspsim import cli
+from graspsim.errors import SpecError
 
 SPLIT_CHOICES = ("image", "object", "both")
+# what `graspsim` says on Ctrl-C (cli.main): evaluate resumes nothing, and writes only at the end
+INTERRUPTED_HINT = "nothing was written (the results are written once every image is scored)"
 
 
 def add(sub: Any) -> None:
@@ -39,7 +41,7 @@ def add(sub: Any) -> None:
         help="exit 0 even when more than half the predictions failed (raised or returned no valid grasp); "
         f"else exit {cli.EXIT_POLICY_FAILED} after the table",
     )
-    parser.set_defaults(func=cmd_evaluate)
+    parser.set_defaults(func=cmd_evaluate, interrupted_hint=INTERRUPTED_HINT)
 
 
 def _failed_sentence(cells: list[Any]) -> str | None:
@@ -56,12 +58,15 @@ def _failed_sentence(cells: list[Any]) -> str | None:
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
+    from graspsim.commands.dataset import file_out, open_data
     from graspsim.config import AttemptConfig
     from graspsim.dataset.evaluate import evaluate_policy, format_table, result_json, total_predictions
-    from graspsim.dataset.store import Dataset
 
-    dataset = Dataset.open(args.data)
-    out = cli.check_out(Path(args.out), "--out", folder=False) if args.out else None
+    dataset = open_data(args.data)
+    for level in args.lights or ():
+        if level not in dataset.lights:
+            raise SpecError("command line", "--lights", level, f"{args.data} has {', '.join(dataset.lights)}")
+    out = file_out(args.out, "--out") if args.out else None
     splits = ("image", "object") if args.split == "both" else (args.split,)
     ref = cli._policy_ref(args)
     policy = cli._checked_policy(ref, AttemptConfig.from_dict(dataset.manifest["config"]))

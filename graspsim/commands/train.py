@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import shlex
 import sys
 from collections.abc import Sequence
@@ -12,21 +13,29 @@ from typing import Any
 from graspsim.errors import SpecError
 
 ABOUT = "train a built-in network on a dataset; checkpoints, resumable, a loss log and curve"
+# what `graspsim` says on Ctrl-C (cli.main): the trainer saves after the current step, and only --resume goes on
+INTERRUPTED_HINT = "add --resume to the same command to go on from its last save (RUN_DIR/last.pt)"
 
 
-def _positive_float(text: str) -> float:
+def _number(text: str, least: float, above: bool) -> float:
+    """A finite number from `least` on (past it, where `above`): no nan or inf reaches a random draw."""
     try:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be positive, got {text}")
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    if value < least or (above and value == least):
+        raise argparse.ArgumentTypeError(f"must be {'above' if above else 'at least'} {least:g}, got {text}")
     return value
+
+
+def _positive_float(text: str) -> float:
+    return _number(text, 0.0, above=True)
 
 
 def _non_negative_float(text: str) -> float:
-    value = _positive_float(text) if text.strip() not in ("0", "0.0") else 0.0
-    return value
+    return _number(text, 0.0, above=False)
 
 
 def _probability(text: str) -> float:
@@ -36,14 +45,21 @@ def _probability(text: str) -> float:
     return value
 
 
+def _rotation_deg(text: str) -> float:
+    value = _non_negative_float(text)
+    if value > 180:
+        raise argparse.ArgumentTypeError(f"at most 180 (180 is the full circle already), got {text}")
+    return value
+
+
 def _zoom_range(text: str) -> tuple[float, float]:
     low, _, high = text.partition("-")
     try:
         values = (float(low), float(high or low))
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected LOW-HIGH such as 0.9-1.1, got {text!r}") from None
-    if not 0 < values[0] <= values[1]:
-        raise argparse.ArgumentTypeError(f"expected 0 < LOW <= HIGH, got {text!r}")
+    if not all(math.isfinite(v) for v in values) or not 0 < values[0] <= values[1]:
+        raise argparse.ArgumentTypeError(f"expected finite 0 < LOW <= HIGH, got {text!r}")
     return values
 
 
@@ -60,7 +76,12 @@ def _add_data_args(p: argparse.ArgumentParser) -> None:
         metavar="L1,L2",
         help="stored light levels to train on: each epoch draws one per scene, uniformly",
     )
-    p.add_argument("--split", choices=("image", "object"), default="image", help="which split's train part to use")
+    p.add_argument(
+        "--split",
+        choices=("image", "object", "both"),
+        default="image",
+        help="which split's train part to use (both: scenes in both train parts, so neither test part is seen)",
+    )
     p.add_argument("--limit-scenes", type=_positive_int, default=None, metavar="N", help="the first N training scenes")
     p.add_argument(
         "--val-scenes", type=_non_negative_int, default=16, metavar="N", help="test scenes for the validation loss"
@@ -88,7 +109,7 @@ def _add_augmentation_args(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--rotation-deg",
-        type=_non_negative_float,
+        type=_rotation_deg,
         default=180.0,
         metavar="DEG",
         help="rotation about the crop centre, uniform in [-DEG, DEG] (180: the full circle)",
@@ -123,7 +144,7 @@ def add(sub: Any) -> None:
         "--max-steps", type=_positive_int, default=None, metavar="N", help="stop (saved, resumable) after N steps"
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=cmd_train)
+    p.set_defaults(func=cmd_train, interrupted_hint=INTERRUPTED_HINT)
 
 
 def settings_from(args: argparse.Namespace, command: str) -> Any:
@@ -168,19 +189,73 @@ def settings_from(args: argparse.Namespace, command: str) -> Any:
     )
 
 
+def _check_policy(name: str) -> None:
+    from graspsim.registry import registered_policies
+
+    registry = registered_policies()
+    trainable = ", ".join(n for n, entry in registry.items() if entry.training_factory is not None)
+    if name not in registry:
+        raise SpecError("command line", "--policy", name, f"is not a registered network; train trains {trainable}")
+    if registry[name].training_factory is None:
+        raise SpecError("command line", "--policy", name, f"has no network to train; train trains {trainable}")
+
+
+def _check_device(text: str) -> None:
+    import torch
+
+    try:
+        device = torch.device(text)
+    except RuntimeError:
+        raise SpecError("command line", "--device", text, "is not a torch device: cpu, cuda, cuda:N or mps") from None
+    if device.type == "cuda":
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if (device.index or 0) >= count:
+            raise SpecError("command line", "--device", text, f"this machine has {count} CUDA devices for torch")
+    elif device.type == "mps" and not torch.backends.mps.is_available():
+        raise SpecError("command line", "--device", text, "torch has no MPS device on this machine")
+    elif device.type not in ("cpu", "cuda", "mps"):
+        raise SpecError("command line", "--device", text, "graspsim trains on cpu, cuda or mps")
+
+
+def _check_out(settings: Any) -> None:
+    """A run folder that can be written; --resume only where a save is (the recipe's stages have their own)."""
+    from graspsim import cli
+    from graspsim.commands.dataset import file_out
+
+    out = cli.check_out(Path(settings.out), "--out", folder=True)
+    saves = [out / "last.pt", *sorted(out.glob("stage*/last.pt"))]
+    if settings.resume and not any(save.is_file() for save in saves):
+        raise SpecError("command line", "--resume", str(out / "last.pt"), "does not exist: there is nothing to resume")
+    if not settings.resume and any(save.exists() for save in saves):
+        raise SpecError(
+            "command line", "--out", str(out), "holds a run (last.pt): add --resume or choose another --out"
+        )
+    if settings.checkpoint is not None:
+        file_out(settings.checkpoint, "--checkpoint")
+
+
+def check_settings(settings: Any) -> None:
+    """Refuse, before any network is built or any file written, what the trainer would find only later."""
+    from graspsim.commands.dataset import open_data
+
+    _check_policy(settings.policy)
+    dataset = open_data(settings.data)
+    for level in settings.lights:
+        if level not in dataset.lights:
+            raise SpecError("command line", "--lights", level, f"{settings.data} has {', '.join(dataset.lights)}")
+    if not dataset.split(settings.split, "train"):
+        raise SpecError("command line", "--split", settings.split, f"{settings.data} has no training scene in it")
+    _check_device(settings.device)
+    _check_out(settings)
+
+
 def cmd_train(args: argparse.Namespace) -> int:
     from graspsim.training.trainer import train
 
     command = getattr(args, "command_line", None) or shlex.join(["graspsim", *sys.argv[1:]])
     settings = settings_from(args, command)
-    try:
-        summary = train(settings)
-    except KeyboardInterrupt:
-        print(
-            f"graspsim train: stopped; {settings.out / 'last.pt'} holds the last save: add --resume to go on",
-            file=sys.stderr,
-        )
-        raise
+    check_settings(settings)
+    summary = train(settings)  # Ctrl-C: saved after the step; cli.main says how to go on (INTERRUPTED_HINT)
     losses = summary["training"]
     print(f"run folder:      {settings.out}")
     if summary.get("checkpoint"):

@@ -32,6 +32,8 @@ MANIFEST = "manifest.json"
 SCENES = "scenes"
 LABELS = "labels.json"
 SPLIT_KINDS = ("image", "object")
+# for training: scenes in the train part of both splits, so that both test parts stay unseen
+TRAIN_SPLITS = (*SPLIT_KINDS, "both")
 SPLIT_PARTS = ("train", "test")
 
 
@@ -142,10 +144,13 @@ class Dataset:
         return sorted(completed_scenes(self.root))
 
     def split(self, kind: str, part: str) -> list[int]:
-        """The complete scenes of split `kind` ("image": scenes drawn at random; "object": by object id) in
-        `part` ("train" or "test")."""
+        """The complete scenes of split `kind` ("image": scenes drawn at random; "object": by object id; "both":
+        train = the scenes in both train parts, test = those in either test part) in `part` ("train"/"test")."""
+        if kind == "both":
+            image, objects = (set(self.split(k, part)) for k in SPLIT_KINDS)
+            return sorted(image & objects if part == "train" else image | objects)
         if kind not in SPLIT_KINDS:
-            raise SpecError("command line", "--split", kind, f"must be one of {', '.join(SPLIT_KINDS)}")
+            raise SpecError("command line", "--split", kind, f"must be one of {', '.join(TRAIN_SPLITS)}")
         if part not in SPLIT_PARTS:
             raise SpecError("command line", "split part", part, f"must be one of {', '.join(SPLIT_PARTS)}")
         done = completed_scenes(self.root)

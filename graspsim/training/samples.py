@@ -11,6 +11,12 @@ mask, where an interpolated value would be a surface no camera saw) and the same
 then the interferences of graspsim.sensors.perturb as `graspsim run --perturb` applies them to a capture.
 Every draw comes from a generator seeded by (seed, epoch, sample position), so a resumed run repeats it.
 
+A recipe may learn only some positives (SampleSpec.grasp_filter: DrGNet, which sees the masked target alone,
+learns the target's), and its input_fn may refuse a sample by raising ValueError (DrGNet's target turned or
+shifted out of the crop): the augmentation is then drawn again from the same generator, up to MAX_REDRAWS
+times, then the sample is taken unaugmented, and a sample even that refuses is left out of its batch, so
+the same samples are left out every time.
+
 Decoding every PNG each epoch would cost more than a small network's step on 2 cores, so each scene's window
 (the crop and a margin for the augmentation) is decoded once and kept in memory when the whole set fits the
 cache budget; a larger set is read from disk each time.
@@ -18,8 +24,9 @@ cache budget; a larger set is read from disk each time.
 
 from __future__ import annotations
 
+import contextlib
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -37,6 +44,13 @@ from graspsim.sensors.streams import NoiseStreams
 
 WINDOW_MARGIN = 0.3  # of the crop's side, each way: room for a full-circle turn and a 0.9 zoom-out before the border
 BATCH_TENSORS = ("x", "maps", "height", "mask", "reference")  # stacked into tensors; the rest stay lists
+MAX_REDRAWS = 8  # augmentation draws tried for a sample the recipe's input_fn refuses, before none at all
+
+GraspFilter = Callable[[dict[str, Any], dict[str, Any]], bool]  # (grasp label, scene labels) -> learnt
+
+
+class UnusableSampleError(Exception):
+    """The recipe's input_fn refused the sample (its ValueError is the cause): redrawn, or left out."""
 
 
 @dataclass(frozen=True)
@@ -100,9 +114,24 @@ def window_box(shape: tuple[int, int], workspace_px: Sequence[float], margin: fl
     )
 
 
-def load_window(dataset: store.Dataset, index: int, levels: Sequence[str], with_mask: bool) -> SceneWindow:
+def positive_rectangles(labels: dict[str, Any], grasp_filter: GraspFilter | None = None) -> list[GraspRectangle]:
+    """The scene's successful grasps' rectangles (observation pixels) that `grasp_filter` keeps (all: None)."""
+    return [
+        store.grasp_rectangle(g)
+        for g in labels["grasps"]
+        if bool(g["success"]) and (grasp_filter is None or grasp_filter(g, labels))
+    ]
+
+
+def load_window(
+    dataset: store.Dataset,
+    index: int,
+    levels: Sequence[str],
+    with_mask: bool,
+    grasp_filter: GraspFilter | None = None,
+) -> SceneWindow:
     """One scene's window, decoded: RGB only for `levels` (none for a depth-only network: its PNGs are not
-    read), depth always, the instance mask when asked."""
+    read), depth always, the instance mask when asked; the positives `grasp_filter` keeps."""
     labels = dataset.labels(index)
     depth = dataset.depth(index)
     u0, v0, u1, v1 = window_box(depth.shape, labels["workspace_px"])
@@ -120,7 +149,7 @@ def load_window(dataset: store.Dataset, index: int, levels: Sequence[str], with_
         K=K,
         T_world_cam=np.array(labels["camera"]["T_world_cam"], dtype=np.float64),
         workspace_px=[u_min - u0, v_min - v0, u_max - u0, v_max - v0],
-        positives=[_shift_rect(r, -u0, -v0) for r in store.rectangles(labels)],
+        positives=[_shift_rect(r, -u0, -v0) for r in positive_rectangles(labels, grasp_filter)],
         labels=labels,
     )
 
@@ -155,6 +184,7 @@ class SampleSpec:
     centre_rgb: bool = True
     input_fn: Any = None  # recipe.input_fn(obs, crop, context) -> (C, S, S) float32, or None: prepare_input
     classes: tuple[str, ...] | None = None  # mask class names: index 0 background, then families
+    grasp_filter: GraspFilter | None = None  # which positives the targets are drawn from (None: all)
 
     @property
     def reads_rgb(self) -> bool:
@@ -191,7 +221,7 @@ class SampleSource:
 
     def _load(self, position: int, levels: Sequence[str] | None = None) -> SceneWindow:
         levels = self.rgb_levels if levels is None else levels
-        return load_window(self.dataset, self.scenes[position], levels, self.with_mask)
+        return load_window(self.dataset, self.scenes[position], levels, self.with_mask, self.spec.grasp_filter)
 
     def window(self, position: int, level: str | None = None) -> SceneWindow:
         """The scene's window: from the cache, or (uncached) read with `level`'s RGB alone, and the normal
@@ -215,10 +245,16 @@ class SampleSource:
         level: str | None = None,
     ) -> dict[str, Any]:
         """Scene `position` as one sample, its light drawn from `rng` (or `level`), augmented by draws from
-        `rng` (None: no augmentation), its interferences' noise from NoiseStreams(noise_root)."""
+        `rng` (None: no augmentation), its interferences' noise from NoiseStreams(noise_root).  A sample the
+        input_fn refuses is drawn again from `rng` (MAX_REDRAWS times), then unaugmented; UnusableSampleError
+        when even that is refused."""
         if level is None:
             level = self.lights[int(rng.integers(len(self.lights)))] if rng is not None else self.lights[0]
-        return self.make_sample(self.window(position, level), level, rng, noise_root)
+        win = self.window(position, level)
+        for _ in range(MAX_REDRAWS if rng is not None else 0):
+            with contextlib.suppress(UnusableSampleError):
+                return self.make_sample(win, level, rng, noise_root)
+        return self.make_sample(win, level, None, noise_root)
 
     def make_sample(
         self, win: SceneWindow, level: str, rng: np.random.Generator | None, noise_root: tuple[int, ...]
@@ -278,7 +314,10 @@ class SampleSource:
         """The network input as at inference: recipe.input_fn, else the map adapter's prepare_input (whose
         table crop of the window is `crop`, the observation's table crop moved with the window)."""
         if self.spec.input_fn is not None:
-            x = np.asarray(self.spec.input_fn(obs, crop, context), dtype=np.float32)
+            try:
+                x = np.asarray(self.spec.input_fn(obs, crop, context), dtype=np.float32)
+            except ValueError as exc:
+                raise UnusableSampleError(f"scene {context['labels'].get('scene')}: {exc}") from exc
         else:
             tensor, used = prepare_input(obs, self.spec.input_kind, self.spec.size, self.spec.centre_rgb)
             if used != crop:
@@ -356,13 +395,26 @@ def training_batch(source: SampleSource, seed: int, epoch: int, step: int, batch
     """Batch `step` of epoch `epoch`: the same samples, light levels and augmentation however often asked."""
     order = epoch_order(len(source), seed, epoch)
     positions = range(step * batch_size, min((step + 1) * batch_size, len(source)))
-    samples = [
-        source.sample(int(order[k]), sample_rng(seed, epoch, k), noise_root=(seed, epoch, 3, k, 1)) for k in positions
-    ]
+    samples = _usable(
+        lambda k: source.sample(int(order[k]), sample_rng(seed, epoch, k), noise_root=(seed, epoch, 3, k, 1)),
+        positions,
+    )
+    if not samples:
+        scenes = [source.scenes[int(order[k])] for k in positions]
+        raise RuntimeError(f"epoch {epoch} step {step}: the recipe refused every sample of scenes {scenes}")
     return collate(samples)
+
+
+def _usable(make: Callable[[int], dict[str, Any]], positions: Sequence[int]) -> list[dict[str, Any]]:
+    """make(k) for each position, leaving out the samples the recipe refuses (UnusableSampleError)."""
+    samples = []
+    for k in positions:
+        with contextlib.suppress(UnusableSampleError):
+            samples.append(make(k))
+    return samples
 
 
 def validation_batches(source: SampleSource, batch_size: int) -> list[dict[str, Any]]:
     """Every scene once, unaugmented, the lights taken in turn (scene k under lights[k mod n])."""
-    samples = [source.sample(k, None, level=source.lights[k % len(source.lights)]) for k in range(len(source))]
+    samples = _usable(lambda k: source.sample(k, None, level=source.lights[k % len(source.lights)]), range(len(source)))
     return [collate(samples[i : i + batch_size]) for i in range(0, len(samples), batch_size)]

@@ -5,7 +5,8 @@ The run folder holds what a stopped run needs to go on and what a finished one s
     RUN_DIR/last.pt     weights, optimiser state, torch's generator state, epoch and step: --resume goes on from
                         here; written every `save_every_s` seconds and at each epoch's end (through a rename, so
                         a run killed while saving keeps the previous one)
-    RUN_DIR/NAME.pt     the shippable checkpoint: weights (float16 where float32 would pass 10 MB), the
+    RUN_DIR/NAME.pt     the shippable checkpoint: weights in the first codec of graspsim.checkpoint (float32,
+                        float16, int8 per channel) whose file stays under 10 MB, named in its "weights" key, the
                         architecture's settings and a "training" block (dataset manifest's sha256, the command)
     RUN_DIR/loss.csv    one row per training step and per validation: split, epoch, step, loss, its parts, seconds
     RUN_DIR/loss.png    training and validation loss against step, redrawn at each epoch's end
@@ -37,6 +38,7 @@ import numpy as np
 import torch
 
 import graspsim
+from graspsim import checkpoint as codec
 from graspsim.dataset import store
 from graspsim.errors import SpecError
 from graspsim.registry import PolicyEntry, TrainingRecipe, policy_entry
@@ -49,7 +51,7 @@ from graspsim.training.samples import (
     validation_batches,
 )
 
-SHIP_LIMIT_BYTES = 10_000_000  # a shipped checkpoint stays under 10 MB: float16 where float32 would pass it
+SHIP_LIMIT_BYTES = codec.SHIP_LIMIT_BYTES  # a shipped checkpoint stays under 10 MB (graspsim.checkpoint's codecs)
 
 
 @dataclass(frozen=True)
@@ -72,7 +74,7 @@ class TrainSettings:
     save_every_s: float = 180.0
     checkpoint: Path | None = None  # a second place for the shippable checkpoint (assets/weights/NAME.pt)
     val_scenes: int = 16
-    half: bool | None = None  # None: float16 only where float32 would pass SHIP_LIMIT_BYTES
+    half: bool | None = None  # True: ship float16; None: the first codec whose file fits SHIP_LIMIT_BYTES
     cache_gb: float = 4.0
     device: str = "cpu"
     command: str = ""
@@ -90,13 +92,16 @@ def _atomic_save(payload: dict[str, Any], path: Path) -> None:
     os.replace(tmp, path)
 
 
-def _state_dict(module: torch.nn.Module, half: bool = False) -> dict[str, torch.Tensor]:
-    """A contiguous CPU copy (channels-last weights would save strided), floating tensors halved if asked."""
-    out = {}
-    for key, value in module.state_dict().items():
-        value = value.detach().to("cpu").contiguous().clone()
-        out[key] = value.half() if half and value.is_floating_point() else value
-    return out
+def _state_dict(module: torch.nn.Module) -> dict[str, torch.Tensor]:
+    """A contiguous float32 CPU copy (channels-last weights would save strided): what last.pt resumes from."""
+    return codec.encode_module(module, "float32")
+
+
+def tell_steps_per_epoch(optimiser: torch.optim.Optimizer, steps: int) -> None:
+    """An optimiser whose schedule counts epochs (set_steps_per_epoch, e.g. BCMFN's) learns the run's epoch."""
+    setter = getattr(optimiser, "set_steps_per_epoch", None)
+    if callable(setter):
+        setter(int(steps))
 
 
 def load_checkpoint(path: Path) -> dict[str, Any]:
@@ -249,12 +254,14 @@ class TrainingRun:
             centre_rgb=bool(getattr(recipe.module, "graspsim_rgb_centred", True)),
             input_fn=recipe.input_fn,
             classes=tuple(self.extras["classes"]) if self.extras.get("classes") else None,
+            grasp_filter=recipe_grasp_filter(recipe),
         )
         train, test = _scenes(self.dataset, settings)
         cache = settings.cache_gb * 1e9
         self.train = SampleSource(self.dataset, train, spec, settings.lights, settings.augmentation, cache)
         self.validation = SampleSource(self.dataset, test, spec, settings.lights, cache_bytes=cache) if test else None
         self.steps = steps_per_epoch(len(self.train), self.batch_size)
+        tell_steps_per_epoch(self.optimiser, self.steps)
         self.progress = Progress()
         self.log: LossLog | None = None
         self._interrupted = False
@@ -278,17 +285,15 @@ class TrainingRun:
         """Training batch `step` of `epoch`, as the run draws it (the same every time it is asked)."""
         return training_batch(self.train, self.settings.seed, epoch, step, self.batch_size)
 
-    def _payload(self, half: bool) -> dict[str, Any]:
-        payload: dict[str, Any] = {
+    def _settings_payload(self) -> dict[str, Any]:
+        """The checkpoint's keys other than the weights."""
+        return {
             "arch": self.entry.architecture,
             "input": self.recipe.input_kind,
             "size": self.recipe.input_size,
             "crop": "table",  # graspsim trains on the adapter's table crop; the loader reads this key
+            **self.extras,
         }
-        for key, module in self.modules.items():
-            payload[key] = _state_dict(module, half)
-        payload.update(self.extras)
-        return payload
 
     def training_block(self, final_loss: float | None) -> dict[str, Any]:
         s = self.settings
@@ -309,7 +314,7 @@ class TrainingRun:
         }
 
     def save_resume(self) -> None:
-        payload = self._payload(half=False)
+        payload = codec.encode_payload(self._settings_payload(), self.modules, "float32")
         payload["training"] = self.training_block(self._last_epoch_loss())
         payload["optimiser_state"] = self.optimiser.state_dict()
         payload["rng_state"] = torch.get_rng_state()
@@ -341,8 +346,9 @@ class TrainingRun:
                     " (train into another --out, or resume with the run's own settings)",
                 )
         for key, module in self.modules.items():
-            module.load_state_dict(saved[key])
+            module.load_state_dict(codec.decode_state_dict(saved[key]))
         self.optimiser.load_state_dict(saved["optimiser_state"])
+        tell_steps_per_epoch(self.optimiser, self.steps)  # before the first step of the resumed run
         torch.set_rng_state(saved["rng_state"])
         self.progress = Progress(
             epoch=int(resume["epoch"]),
@@ -388,15 +394,13 @@ class TrainingRun:
                     totals[key] = totals.get(key, 0.0) + value * n
                 count += n
         self._set_mode(True)
-        return {k: v / count for k, v in totals.items()}
+        return {k: v / count for k, v in totals.items()} if count else None  # None: every sample refused
 
     def ship(self) -> Path:
-        """NAME.pt: weights (float16 if float32 would pass 10 MB, or as --half says), settings, "training"."""
-        half = self.settings.half
-        if half is None:
-            full = sum(t.numel() * 4 for m in self.modules.values() for t in m.state_dict().values())
-            half = full > SHIP_LIMIT_BYTES
-        payload = self._payload(half)
+        """NAME.pt: weights in the first codec whose file fits SHIP_LIMIT_BYTES (float16 with --half),
+        settings, "training"."""
+        chosen = "float16" if self.settings.half else None
+        payload = codec.encode_payload(self._settings_payload(), self.modules, chosen, SHIP_LIMIT_BYTES)
         payload["training"] = self.training_block(self._last_epoch_loss())
         path = self.run_dir / f"{self.name}.pt"
         _atomic_save(payload, path)
@@ -540,14 +544,41 @@ class TrainingRun:
         return summary
 
 
+def recipe_grasp_filter(recipe: TrainingRecipe) -> Any:
+    """Which positive grasps a recipe learns: its `grasp_filter` field, else its input_fn's `grasp_filter`
+    attribute, else None (all of them).  grasp_filter(grasp label, scene labels) -> bool."""
+    chosen = getattr(recipe, "grasp_filter", None)
+    return chosen if chosen is not None else getattr(recipe.input_fn, "grasp_filter", None)
+
+
+def load_finished_stage(settings: TrainSettings, stage: TrainingRecipe, folder: Path) -> None:
+    """A finished stage's trained weights into its modules, in place (the later stages hold those objects):
+    last.pt's float32 copy, saved at its last epoch's end, refused when it was trained on another dataset."""
+    path = folder / "last.pt"
+    saved = load_checkpoint(path)
+    resume = saved.get("resume", {})
+    expected = {"policy": settings.policy, "dataset_manifest_sha256": manifest_sha256(settings.data)}
+    for key, value in expected.items():
+        if resume.get(key) != value:
+            raise SpecError(
+                str(path), key, str(resume.get(key))[:80], f"differs from this run's {value!r}: cannot --resume"
+            )
+    for key, module in {"state_dict": stage.module, **stage.trainable}.items():
+        if key not in saved:
+            raise SpecError(str(path), key, "missing", "the finished stage's last.pt lacks these weights")
+        module.load_state_dict(codec.decode_state_dict(saved[key]))
+        module.to(settings.device, memory_format=torch.channels_last)  # where a stage trained here would be
+
+
 def _stage_runs(settings: TrainSettings, entry: PolicyEntry, recipe: TrainingRecipe) -> Iterator[TrainingRun]:
-    """The recipe's stages (each in RUN_DIR/stageK, resumed where it has a last.pt, skipped once finished
-    on a resume), then the recipe itself in RUN_DIR."""
+    """The recipe's stages (each in RUN_DIR/stageK, resumed where it has a last.pt; once finished, on a
+    resume, its saved weights are loaded into it instead), then the recipe itself in RUN_DIR."""
     out = Path(settings.out)
     for k, stage in enumerate(recipe.stages, 1):
         folder = out / f"stage{k}"
         done = folder / "run.json"
         if settings.resume and done.is_file() and json.loads(done.read_text()).get("finished"):
+            load_finished_stage(settings, stage, folder)
             continue
         stage_settings = replace(settings, resume=settings.resume and (folder / "last.pt").is_file())
         yield TrainingRun(stage_settings, entry, stage, folder, f"{settings.policy}-stage{k}")

@@ -141,9 +141,17 @@ def untrained_policy(name: str, seed: int = 0, oracle_mask: bool = False, top_k:
 
 
 def _checked_payload(arch: Architecture, input_kind: str, name: str, path: Path) -> dict[str, Any]:
+    """The checkpoint, its state_dicts decoded to float32 from the codec its "weights" key names
+    (graspsim.checkpoint: float32, float16 or int8 per channel), refused if it is another network's."""
+    from graspsim.checkpoint import decode_payload_state_dicts
+
     payload = torch.load(path, map_location="cpu", weights_only=True)
     if not isinstance(payload, dict) or "state_dict" not in payload:
         raise PolicyError(f"policy {name!r}: checkpoint {path} is not a dict with a 'state_dict'")
+    try:
+        payload = decode_payload_state_dicts(payload)
+    except ValueError as exc:
+        raise PolicyError(f"policy {name!r}: checkpoint {path}: {exc}") from exc
     found = (payload.get("arch", arch.name), payload.get("input", input_kind))
     if found != (arch.name, input_kind):
         raise PolicyError(
@@ -156,8 +164,10 @@ def _checked_payload(arch: Architecture, input_kind: str, name: str, path: Path)
 def _load_segmenter(payload: dict[str, Any], name: str, path: Path) -> torch.nn.Module:
     if "segmenter_state_dict" not in payload:
         raise PolicyError(f"policy {name!r}: checkpoint {path} has no segmenter; train one or pass --oracle-mask")
+    from graspsim.checkpoint import decode_state_dict
+
     segmenter = build_segmenter(payload.get("classes"))
-    segmenter.load_state_dict(payload["segmenter_state_dict"])
+    segmenter.load_state_dict(decode_state_dict(payload["segmenter_state_dict"]))  # float32 from any codec
     return segmenter
 
 
@@ -184,7 +194,7 @@ def load_network_policy(
     try:
         payload = _checked_payload(arch, input_kind, name, path)
         module = build_network(arch, input_kind)
-        module.load_state_dict(payload["state_dict"])
+        module.load_state_dict(payload["state_dict"])  # decoded to float32 by _checked_payload
         target = arch.adapter == "target" and not oracle_mask
         segmenter = _load_segmenter(payload, name, path) if target else None
     except PolicyError:

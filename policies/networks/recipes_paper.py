@@ -10,7 +10,8 @@ each recipe says what its paper specifies and, where the paper is silent, what g
   Image Enhancement and Exposure Correction", BMVC 2022); none can be downloaded here, so a first stage trains
   it on the dataset's paired images, low light in, normal light as the target.
 - DrGNet (A Grasping CNN with Image Segmentation for Mobile Manipulating Robot, Sec. II-B): MSE on its five
-  maps, fed the target object's masked depth and grayscale exactly as policies.target_selection builds them.
+  maps, fed the target object's masked depth and grayscale exactly as policies.target_selection builds them;
+  its maps are drawn from the target's positive grasps alone (in clutter the others lie on masked pixels).
 - Grid regressor (Robust Robot Grasp Detection in Multimodal Fusion, Sec. 3.2 and 4.2): Eq. (1), a softmax
   loss on every cell plus the Welsch regression loss (alpha 2.9846, lambda 1) on positive cells; SGD.
 - BCMFN (Zhang, Sun: "Bilateral Cross-Modal Fusion Network for Robot Grasp Detection", Sensors 2023,
@@ -225,14 +226,30 @@ def target_instance_mask(obs: Observation, context: dict) -> np.ndarray:
     return mask
 
 
+def target_grasps_only(grasp: dict, labels: dict) -> bool:
+    """DrGNet's positives: the target's own grasps (it sees the masked target alone, so a neighbour's grasp
+    would be a label on pixels set to the background)."""
+    return grasp.get("object_id") == labels.get("target")
+
+
 def drgnet_input(obs: Observation, crop: Crop, context: dict) -> np.ndarray:
     """(2, S, S): the target's masked depth and grayscale, as TargetGraspPolicy.prepare builds them, the target
-    given by the stored instance mask instead of segmentation and K-means."""
+    given by the stored instance mask instead of segmentation and K-means.  ValueError when no pixel of the
+    target lies in the crop (augmentation turned or shifted it out): the trainer then draws the sample again.
+    At inference TargetGraspPolicy moves its crop onto such a target; a training sample has fixed targets."""
     from policies.target_selection import TargetConfig, masked_images, network_input
 
     config = TargetConfig()
-    gray, depth = masked_images(obs, target_instance_mask(obs, context), config.g_o, config.d_o)
+    mask = target_instance_mask(obs, context)
+    if not mask[crop.v0 : crop.v0 + crop.side, crop.u0 : crop.u0 + crop.side].any():
+        labels = scene_labels(context)
+        raise ValueError(f"scene {labels.get('scene')}: target {labels.get('target')!r} is outside the crop")
+    gray, depth = masked_images(obs, mask, config.g_o, config.d_o)
     return network_input(gray, depth, crop)[0].numpy()
+
+
+# the trainer draws DrGNet's targets from the grasps this keeps (graspsim.training.trainer.recipe_grasp_filter)
+drgnet_input.grasp_filter = target_grasps_only  # type: ignore[attr-defined]
 
 
 def drgnet_recipe(
