@@ -27,7 +27,7 @@ from graspsim.commands import train as train_command
 from graspsim.commands.dataset import AGREEMENT_INTERRUPTED as AGREEMENT_HINT
 from graspsim.commands.evaluate import INTERRUPTED_HINT as EVALUATE_HINT
 from graspsim.commands.train import INTERRUPTED_HINT as TRAIN_HINT
-from graspsim.commands.train import _non_negative_float, _positive_float, _probability, _zoom_range
+from graspsim.commands.train import _focus_fraction, _non_negative_float, _positive_float, _probability, _zoom_range
 
 
 def _choosers(parser: argparse.ArgumentParser) -> list[argparse._SubParsersAction]:
@@ -80,6 +80,7 @@ TYPE_CASES: dict[object, tuple[str, ...]] = {
     _positive_float: ("abc", "0", "-1", "nan", "inf"),
     _non_negative_float: ("abc", "-1", "nan", "inf"),
     _probability: ("abc", "-0.1", "1.5", "nan"),
+    _focus_fraction: ("abc", "0.05", "1.5", "nan"),
     _zoom_range: ("abc", "0-1", "1.2-0.9", "0.9-x", "1-inf"),
 }
 # values bad for one command's flag: places that cannot be written, values that exist but not for it

@@ -496,3 +496,24 @@ def test_lahnet_ships_int8_under_10_mb_and_loads_as_its_policy(dataset_dir: Path
     policy = entry.make(checkpoint=str(path))
     decoded = decode_state_dict(payload["state_dict"])
     assert all(torch.equal(policy.module.state_dict()[k].float(), v) for k, v in decoded.items())
+
+
+def test_the_focus_window_cuts_input_targets_and_rectangles_alike() -> None:
+    """A training window around the object: the same square of every spatial key, the rectangles moved with it,
+    the object inside it whatever the draw."""
+    from graspsim.dataset.targets import grasp_maps
+    from graspsim.rectangles import GraspRectangle
+    from graspsim.training.samples import focus_window
+
+    size, side = 144, 64
+    rect = GraspRectangle(100.0, 40.0, 0.3, 24.0, 10.0)
+    x = np.arange(2 * size * size, dtype=np.float32).reshape(2, size, size)
+    sample = {"x": x, "maps": grasp_maps([rect], (size, size)).stack(), "rectangles": [rect], "light": "normal"}
+    for seed in range(20):
+        cut = focus_window(sample, [rect], side, np.random.default_rng(seed))
+        assert cut["x"].shape == (2, side, side) and cut["maps"].shape == (4, side, side)
+        moved = cut["rectangles"][0]
+        u0, v0 = int(round(rect.u - moved.u)), int(round(rect.v - moved.v))
+        assert np.array_equal(cut["x"], x[:, v0 : v0 + side, u0 : u0 + side])
+        assert cut["maps"][0].sum() == sample["maps"][0].sum()  # the whole positive region came along
+        assert 0 <= moved.u < side and 0 <= moved.v < side

@@ -38,6 +38,13 @@ def _non_negative_float(text: str) -> float:
     return _number(text, 0.0, above=False)
 
 
+def _focus_fraction(text: str) -> float:
+    value = _probability(text)
+    if value < 0.1:
+        raise argparse.ArgumentTypeError(f"{text!r}: a window under a tenth of the input holds no object")
+    return value
+
+
 def _probability(text: str) -> float:
     value = _non_negative_float(text)
     if value > 1:
@@ -119,6 +126,14 @@ def _add_augmentation_args(p: argparse.ArgumentParser) -> None:
         "--shift-px", type=_non_negative_float, default=8.0, metavar="PX", help="shift, uniform in [-PX, PX] px"
     )
     p.add_argument("--no-augment", action="store_true", help="no rotation, zoom, shift or interference")
+    p.add_argument(
+        "--focus",
+        type=_focus_fraction,
+        default=0.5,
+        metavar="F",
+        help="train on windows of this share of the input side around the object (1: the whole crop; validation"
+        " always sees the whole crop)",
+    )
 
 
 def add(sub: Any) -> None:
@@ -186,6 +201,7 @@ def settings_from(args: argparse.Namespace, command: str) -> Any:
         command=command,
         progress=not args.quiet,
         stop_after_steps=args.max_steps,
+        focus=args.focus,
     )
 
 

@@ -185,6 +185,7 @@ class SampleSpec:
     input_fn: Any = None  # recipe.input_fn(obs, crop, context) -> (C, S, S) float32, or None: prepare_input
     classes: tuple[str, ...] | None = None  # mask class names: index 0 background, then families
     grasp_filter: GraspFilter | None = None  # which positives the targets are drawn from (None: all)
+    focus_side: int | None = None  # training samples: a focus_side square of the input around the object
 
     @property
     def reads_rgb(self) -> bool:
@@ -292,6 +293,8 @@ class SampleSource:
             sample["rectangles"] = net_rects
         if "mask" in spec.needs:
             sample["mask"] = class_mask(mask, win.labels, spec.classes, crop)
+        if rng is not None and spec.focus_side is not None and spec.focus_side < spec.size:
+            return focus_window(sample, net_rects, spec.focus_side, rng)
         return sample
 
     @staticmethod
@@ -324,6 +327,36 @@ class SampleSource:
                 raise RuntimeError(f"the adapter cut {used}, the targets were drawn for {crop}")
             x = tensor[0].numpy()
         return x
+
+
+_SPATIAL_KEYS = ("x", "reference", "maps", "height")
+
+
+def focus_window(
+    sample: dict[str, Any], rects: Sequence[GraspRectangle], side: int, rng: np.random.Generator
+) -> dict[str, Any]:
+    """The sample cut to a side x side square of the network input around the object (the positives' mean
+    centre, moved up to a quarter side at random), as the reference loaders of GG-CNN and GR-ConvNet cut their
+    training crops around an image's grasps.  The input is normalised on the whole crop first (as at inference)
+    and the object keeps the pixel scale it has at inference; a fully convolutional network then learns from a
+    window in which the object's grasp pixels are not a few per thousand of the loss, and trains faster."""
+    size = sample["x"].shape[-1]
+    if rects:
+        cu, cv = float(np.mean([r.u for r in rects])), float(np.mean([r.v for r in rects]))
+    else:
+        cu, cv = rng.uniform(0, size - 1, 2)
+    du, dv = rng.uniform(-side / 4, side / 4, 2)
+    u0 = int(np.clip(round(cu + du - (side - 1) / 2), 0, size - side))
+    v0 = int(np.clip(round(cv + dv - (side - 1) / 2), 0, size - side))
+    out = dict(sample)
+    for key in _SPATIAL_KEYS:
+        if key in out:
+            out[key] = np.ascontiguousarray(out[key][..., v0 : v0 + side, u0 : u0 + side])
+    if "mask" in out:
+        out["mask"] = np.ascontiguousarray(out["mask"][v0 : v0 + side, u0 : u0 + side])
+    if "rectangles" in out:
+        out["rectangles"] = [_shift_rect(r, -u0, -v0) for r in out["rectangles"]]
+    return out
 
 
 def perturbed(

@@ -80,6 +80,7 @@ class TrainSettings:
     command: str = ""
     progress: bool = True
     stop_after_steps: int | None = None
+    focus: float = 0.5  # training windows of this share of the input side around the object (1: the whole crop)
 
 
 def manifest_sha256(root: Path) -> str:
@@ -95,6 +96,25 @@ def _atomic_save(payload: dict[str, Any], path: Path) -> None:
 def _state_dict(module: torch.nn.Module) -> dict[str, torch.Tensor]:
     """A contiguous float32 CPU copy (channels-last weights would save strided): what last.pt resumes from."""
     return codec.encode_module(module, "float32")
+
+
+def focus_side(module: torch.nn.Module, channels: int, size: int, fraction: float, device: str = "cpu") -> int:
+    """The largest side up to fraction x size whose input the module maps to maps of the same side (GG-CNN's
+    strides fit 144 but not 150): the training window of --focus."""
+    was_training = module.training
+    module.eval()
+    try:
+        for side in range(max(8, int(round(fraction * size))), 7, -1):
+            with torch.no_grad():
+                try:
+                    out = module(torch.zeros(1, channels, side, side, device=device))
+                except (RuntimeError, ValueError):
+                    continue
+            if tuple(out[0].shape[-2:]) == (side, side):
+                return side
+    finally:
+        module.train(was_training)
+    return size
 
 
 def tell_steps_per_epoch(optimiser: torch.optim.Optimizer, steps: int) -> None:
@@ -259,6 +279,10 @@ class TrainingRun:
         train, test = _scenes(self.dataset, settings)
         cache = settings.cache_gb * 1e9
         self.train = SampleSource(self.dataset, train, spec, settings.lights, settings.augmentation, cache)
+        if settings.focus < 1.0:  # training windows around the object; validation sees the whole crop
+            channels = int(self.train.sample(0, None)["x"].shape[0])
+            side = focus_side(recipe.module, channels, recipe.input_size, settings.focus, settings.device)
+            self.train.spec = replace(spec, focus_side=side)
         self.validation = SampleSource(self.dataset, test, spec, settings.lights, cache_bytes=cache) if test else None
         self.steps = steps_per_epoch(len(self.train), self.batch_size)
         tell_steps_per_epoch(self.optimiser, self.steps)
@@ -277,6 +301,7 @@ class TrainingRun:
             "split": s.split,
             "lights": list(s.lights),
             "limit_scenes": s.limit_scenes,
+            "focus": s.focus,
             # a dataset still being generated gains scenes under the same manifest: the scene list itself
             "train_scenes_sha256": hashlib.sha256(json.dumps(self.train.scenes).encode()).hexdigest(),
         }
