@@ -517,3 +517,26 @@ def test_the_focus_window_cuts_input_targets_and_rectangles_alike() -> None:
         assert np.array_equal(cut["x"], x[:, v0 : v0 + side, u0 : u0 + side])
         assert cut["maps"][0].sum() == sample["maps"][0].sum()  # the whole positive region came along
         assert 0 <= moved.u < side and 0 <= moved.v < side
+
+
+def test_angle_and_width_count_only_where_a_grasp_is_labelled() -> None:
+    """map_loss's geometry rule: changing the width or angle outside the labelled grasp changes no loss term,
+    changing them inside does, and Q counts everywhere; the reference rule ("everywhere") counts all pixels."""
+    import torch
+
+    from policies.networks.recipes import map_loss
+
+    maps = torch.zeros(1, 4, 8, 8)
+    maps[:, 0, 2:4, 2:4], maps[:, 1], maps[:, 3, 2:4, 2:4] = 1.0, 1.0, 0.3
+    outputs = [torch.zeros(1, 1, 8, 8) for _ in range(4)]
+
+    def loss_with(changed: int, rows: slice, geometry: str) -> dict:
+        out = [o.clone() for o in outputs]
+        out[changed][..., rows, :] += 0.5
+        return map_loss(lambda x: out, torch.nn.functional.mse_loss, geometry)({"x": None, "maps": maps})
+
+    base = map_loss(lambda x: outputs, torch.nn.functional.mse_loss)({"x": None, "maps": maps})
+    assert loss_with(3, slice(5, 8), "grasp")["width"] == base["width"]  # outside: free
+    assert loss_with(3, slice(2, 4), "grasp")["width"] != base["width"]  # inside: learnt
+    assert loss_with(0, slice(5, 8), "grasp")["q"] != base["q"]  # Q everywhere
+    assert loss_with(3, slice(5, 8), "everywhere")["width"] != base["width"]

@@ -32,15 +32,31 @@ if TYPE_CHECKING:
 MAP_PARTS = ("q", "cos", "sin", "width")  # the network's output order, and the batch's "maps" channels
 
 
-def map_loss(module: torch.nn.Module, criterion: Callable[..., torch.Tensor]) -> Callable[[dict], dict]:
+GEOMETRY_TERMS = ("grasp", "everywhere")
+
+
+def map_loss(
+    module: torch.nn.Module, criterion: Callable[..., torch.Tensor], geometry: str = "grasp"
+) -> Callable[[dict], dict]:
     """loss(batch): the module on batch["x"], `criterion` per map against batch["maps"], summed as the
-    reference code sums its four parts (each a mean over pixels and samples)."""
+    reference code sums its four parts (each a mean over pixels and samples).
+
+    geometry "grasp": the angle and width terms count only where a grasp is labelled (target q > 0), still
+    divided by every pixel (so a labelled pixel weighs what it weighs in the reference loss); "everywhere": the
+    reference's own, which also pulls angle and width towards 0 wherever no grasp is labelled.  On Cornell grasp
+    pixels are a few per cent of the image; here they are about 0.3 %, and trained everywhere the width map at
+    the Q peak settles at 0.66 of the labelled opening (GG-CNN) and 0.42 (GR-ConvNet, mid-run): the jaws then
+    close onto the object's top.  Outside a grasp the angle and width mean nothing (decoding reads them at the
+    Q peak only), so leaving them free there changes no target the policy uses."""
+    if geometry not in GEOMETRY_TERMS:
+        raise PolicyError(f"geometry must be one of {', '.join(GEOMETRY_TERMS)}, got {geometry!r}")
 
     def loss(batch: dict) -> dict:
+        targets = [batch["maps"][:, i : i + 1] for i in range(len(MAP_PARTS))]
         outputs = module(batch["x"])[:4]
-        target = batch["maps"]
-        pairs = enumerate(zip(MAP_PARTS, outputs, strict=True))
-        parts = {name: criterion(out, target[:, i : i + 1]) for i, (name, out) in pairs}
+        if geometry == "grasp":
+            outputs = recipes_paper.free_outside_grasps(outputs, targets)
+        parts = {name: criterion(out, t) for name, out, t in zip(MAP_PARTS, outputs, targets, strict=True)}
         return {"loss": sum(parts.values()), **parts}
 
     return loss
@@ -57,6 +73,7 @@ def _map_recipe(
     paper: str,
     lr: float = 1e-3,
     batch_size: int = 8,
+    geometry: str = "grasp",
 ) -> TrainingRecipe:
     from policies.networks.factories import build_network
 
@@ -65,23 +82,26 @@ def _map_recipe(
         module=module,
         input_kind=input_kind,
         input_size=arch.size,
-        loss=map_loss(module, criterion),
+        loss=map_loss(module, criterion, geometry),
         optimiser=adam(lr),
         batch_size=batch_size,
         paper=paper,
     )
 
 
+_GEOMETRY_NOTE = "; angle and width terms where a grasp is labelled (map_loss)"
+
+
 def ggcnn_recipe(arch: Architecture, input_kind: str, name: str, **kwargs: Any) -> TrainingRecipe:
     """GG-CNN and GG-CNN2: MSE on the four maps, Adam lr 1e-3, batch 8 (their reference training code)."""
     paper = f"{arch.paper.citation()}: MSE on q, cos 2θ, sin 2θ, width; Adam lr 1e-3; batch 8 (reference code)"
-    return _map_recipe(arch, input_kind, functional.mse_loss, paper, **kwargs)
+    return _map_recipe(arch, input_kind, functional.mse_loss, paper + _GEOMETRY_NOTE, **kwargs)
 
 
 def grconvnet_recipe(arch: Architecture, input_kind: str, name: str, **kwargs: Any) -> TrainingRecipe:
     """GR-ConvNet: smooth L1 on the four maps, Adam lr 1e-3, batch 8 (its reference training code)."""
     paper = f"{arch.paper.citation()}: smooth L1 on q, cos 2θ, sin 2θ, width; Adam lr 1e-3; batch 8 (reference code)"
-    return _map_recipe(arch, input_kind, functional.smooth_l1_loss, paper, **kwargs)
+    return _map_recipe(arch, input_kind, functional.smooth_l1_loss, paper + _GEOMETRY_NOTE, **kwargs)
 
 
 def hmisr_recipe(arch: Architecture, input_kind: str, name: str, **kwargs: Any) -> TrainingRecipe:
@@ -90,7 +110,7 @@ def hmisr_recipe(arch: Architecture, input_kind: str, name: str, **kwargs: Any) 
         f"{arch.paper.citation()}: smooth L1 on q, cos 2θ, sin 2θ, width (sec. 3.5); Adam, batch 8 (sec. 4.1);"
         " lr 1e-3 (not given by the paper)"
     )
-    return _map_recipe(arch, input_kind, functional.smooth_l1_loss, paper, **kwargs)
+    return _map_recipe(arch, input_kind, functional.smooth_l1_loss, paper + _GEOMETRY_NOTE, **kwargs)
 
 
 from policies.networks import recipes_paper  # noqa: E402  (LAH-Net, DrGNet, grid regressor, BCMFN)

@@ -44,7 +44,7 @@ Choices where a paper is silent:
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from typing import TYPE_CHECKING, Any
 
 import cv2
@@ -95,11 +95,21 @@ def _map_targets(batch: dict) -> list[torch.Tensor]:
     return [maps[:, i : i + 1] for i in range(maps.shape[1])]
 
 
+def free_outside_grasps(preds: Sequence[torch.Tensor], targets: Sequence[torch.Tensor]) -> tuple[torch.Tensor, ...]:
+    """The predictions with every map after Q (the angle, width and height maps) set to its target wherever no
+    grasp is labelled (target Q = 0): a per-pixel loss then counts those maps only where a grasp is, still
+    averaged over every pixel (graspsim's training rule for all map networks, policies.networks.recipes.map_loss)."""
+    where = targets[0] > 0
+    return (preds[0], *(torch.where(where, p, t.to(p)) for p, t in zip(preds[1:], targets[1:], strict=True)))
+
+
 def _summed_map_loss(
     preds: Iterable[torch.Tensor], targets: Iterable[torch.Tensor], names: Iterable[str], per_map: Callable
 ) -> dict[str, torch.Tensor]:
     """{"loss": the sum over maps of per_map(pred, target), and each map's term by name (detached)}."""
-    parts = {name: per_map(p, t.to(p)) for name, p, t in zip(names, preds, targets, strict=True)}
+    targets = [t.to(p) for p, t in zip(preds, targets, strict=True)]
+    preds = free_outside_grasps(list(preds), targets)
+    parts = {name: per_map(p, t) for name, p, t in zip(names, preds, targets, strict=True)}
     total = torch.stack(list(parts.values())).sum()
     return {"loss": total, **{name: value.detach() for name, value in parts.items()}}
 
@@ -174,8 +184,8 @@ def lahnet_recipe(
 
     def loss(batch: dict) -> dict[str, torch.Tensor]:
         out = module.forward_train(batch["x"], teacher=teacher)
-        preds = tuple(out[k] for k in MAP_NAMES)
-        targets = tuple(t.to(preds[0]) for t in _map_targets(batch))
+        targets = tuple(t.to(out["q"]) for t in _map_targets(batch))
+        preds = free_outside_grasps(tuple(out[k] for k in MAP_NAMES), targets)
         parts = criterion(preds, targets, out.get("enhanced"), out.get("teacher"))
         alpha_gd, alpha_le = criterion.alphas
         named = {k: v.detach() for k, v in parts.items() if k != "loss"}
