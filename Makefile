@@ -1,4 +1,5 @@
-# `make run`: set up .venv if missing, install, run the default 200-attempt protocol and print its table.
+# `make run`: set up .venv if missing, install, run the default 200-attempt protocol (the shipped GG-CNN on
+# household30) and print its table.
 # `make test`: same set-up, then ruff and the test suite.
 PYTHON ?= python3
 VENV := .venv
@@ -21,7 +22,7 @@ $(STAMP): $(BIN)/python pyproject.toml
 install: $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/graspsim run --policy oracle --robot ec66 --objects primitives --attempts 200 --seed 0 --workers 2 --out runs/default
+	$(BIN)/graspsim run --policy ggcnn --robot ec66 --objects household30 --attempts 200 --seed 0 --workers 2 --out runs/default
 
 test: $(STAMP)
 	$(BIN)/ruff check graspsim policies tests experiments

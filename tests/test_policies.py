@@ -108,9 +108,25 @@ def test_torchscript_policy_runs_an_attempt(tmp_path, ec66_rig):
 
 
 def test_network_without_checkpoint_says_so():
-    for name in ("ggcnn", "ggcnn2", "grconvnet"):
-        with pytest.raises(PolicyError, match="checkpoint"):
+    unshipped = [n for n, e in registered_policies().items() if e.needs_checkpoint and not e.checkpoint_present()]
+    assert {"bcmfn", "mmfusion"} <= set(unshipped)  # too large to train on 2 cores: a documented command only
+    for name in unshipped[:3]:
+        with pytest.raises(PolicyError, match=f"checkpoint.*graspsim train --policy {name}"):
             load_policy(PolicyRef(name))
+
+
+def test_shipped_checkpoints_are_small_and_say_how_they_were_trained():
+    import torch
+
+    shipped = [e for e in registered_policies().values() if e.checkpoint_present()]
+    assert "ggcnn" in {e.name for e in shipped}  # make run's network
+    for entry in shipped:
+        assert entry.checkpoint.stat().st_size <= 10 * 2**20, entry.name
+        payload = torch.load(entry.checkpoint, map_location="cpu", weights_only=True)
+        assert (payload["arch"], payload["input"]) == (entry.architecture, entry.inputs), entry.name
+        training = payload["training"]
+        assert training["command"].startswith("graspsim train") and len(training["dataset_manifest_sha256"]) == 64
+        assert "optimiser_state" not in payload
 
 
 def test_every_network_is_listed_with_paper_architecture_and_parameters():

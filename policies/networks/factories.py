@@ -188,8 +188,9 @@ def load_network_policy(
     path = Path(checkpoint) if checkpoint else Path(default_checkpoint)
     if not path.is_file():
         raise PolicyError(
-            f"policy {name!r} needs a trained checkpoint and there is none at {path}; "
-            "no trained checkpoint is shipped yet: pass one with --policy-arg checkpoint=PATH"
+            f"policy {name!r} needs a trained checkpoint and there is none at {path}: train one"
+            f" (graspsim train --policy {name} --data DIR --epochs E, README 'Training') or pass one with"
+            " --policy-arg checkpoint=PATH"
         )
     try:
         payload = _checked_payload(arch, input_kind, name, path)
