@@ -20,12 +20,11 @@ The trial reuses the scene's code rather than copying it: `FloatingScene` is a `
 phases are `graspsim.control.phases`' (the descent and the lift as `ExecutionContext.follow` moves, `CloseJaws`,
 `Hold`, the same monitors), and the verdict is `graspsim.scoring.judge` on the Trace they fill.
 
-Measured (2 shared cores, ec66, default config): over 200 grasps (40 oracle poses of seed 0 on primitives and
-household30, 160 of them spoiled: shifted 3 cm along or 2 cm across the closing line, turned 90 degrees, 3 cm
-too narrow) the floating verdict equals the arm's on 192 (143 of 146 arm successes, 49 of 54 arm failures); the
-8 that differ are fingertips landing on an object's edge, where the protective stop trips on one and the finger
-slides off on the other.  A trial takes about 90 ms (primitives) to 120 ms (household30), 2,430 steps, against
-173 ms and 227 ms for a whole arm attempt (run_attempt: render, IK, 3,500 steps).
+Measured (2 shared cores, ec66, default config): on 600 grasps of the shipped dataset (`graspsim dataset
+agreement`, half labelled success, half failure) the arm's verdict equals the floating label for 297 of 300
+positives and 286 of 300 negatives (97.2 % overall); what differs is mostly a fingertip on an object's edge,
+where one stop trips and the other finger slides off, and grasps the arm cannot reach.  A trial takes about
+0.1 s, 2,400 steps, against about 0.2 s for a whole arm attempt (render, IK, 3,500 steps).
 """
 
 from __future__ import annotations
