@@ -219,7 +219,15 @@ def test_every_flag_of_every_command_has_a_help_sentence_and_a_default():
     import argparse
 
     parser, commands = _subparsers()
-    for name, command in [("graspsim", parser), *commands.items()]:
+    nested = [
+        (f"{name} {sub}", parser_)
+        for name, command in commands.items()
+        for action in command._actions
+        if isinstance(action, argparse._SubParsersAction)
+        for sub, parser_ in action.choices.items()
+    ]
+    assert {"dataset generate", "dataset agreement"} <= {name for name, _ in nested}
+    for name, command in [("graspsim", parser), *commands.items(), *nested]:
         formatter = command._get_formatter()
         for action in command._actions:
             assert action.help and action.help.strip(), f"{name} {action.option_strings or action.dest}: no help"

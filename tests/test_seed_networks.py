@@ -36,8 +36,11 @@ def test_each_seed_network_is_registered_with_its_paper(name):
     title, inputs = SEED_NETWORKS[name]
     entry = registered_policies()[name]
     assert entry.paper is not None and entry.paper.title == title and entry.inputs == inputs
-    with pytest.raises(PolicyError, match="checkpoint"):
-        load_policy(PolicyRef(name))
+    if entry.checkpoint_present():  # a shipped checkpoint: the network runs as it is
+        assert callable(load_policy(PolicyRef(name)).predict)
+    else:
+        with pytest.raises(PolicyError, match="checkpoint"):
+            load_policy(PolicyRef(name))
 
 
 def test_drgnet_counts_its_segmenter_too():

@@ -20,7 +20,9 @@ AGREEMENT_INTERRUPTED = "nothing was written (the result is written once every g
 
 def add(sub: Any) -> None:
     dataset = sub.add_parser("dataset", description=dict(cli.COMMANDS)["dataset"])
-    actions = dataset.add_subparsers(dest="dataset_command", required=True, metavar="ACTION")
+    actions = dataset.add_subparsers(
+        dest="dataset_command", required=True, metavar="ACTION", help="generate (make a dataset) or agreement"
+    )
     generate = actions.add_parser("generate", description=GENERATE_HELP, help=GENERATE_HELP)
     cli._add_config_args(generate, "dataset")
     generate.add_argument("--scenes", type=cli._positive_int, required=True, metavar="N", help="scenes to make")
@@ -56,7 +58,9 @@ def add(sub: Any) -> None:
     for parser in (generate, agreement):
         parser.formatter_class = cli._HelpFormatter
         parser.allow_abbrev = False
-        parser.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help="show the full traceback")
+        parser.add_argument(
+            "--debug", action="store_true", default=argparse.SUPPRESS, help="show the full traceback (default: off)"
+        )
 
 
 def open_data(path: str | Path, flag: str = "--data") -> Any:
