@@ -21,3 +21,16 @@ def ec66_rig() -> Rig:
 @pytest.fixture(scope="session")
 def kinova_rig() -> Rig:
     return Rig(AttemptConfig(scene=SceneConfig(robot="kinova")))
+
+
+@pytest.fixture
+def one_torch_thread():
+    """torch on one thread and seed 0 for the test, the thread count restored after: network tests that time
+    nothing but must not fight the other jobs of a 2-core machine, and must draw the same weights each run."""
+    import torch  # here, not at the top: most tests never import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    torch.manual_seed(0)
+    yield
+    torch.set_num_threads(threads)

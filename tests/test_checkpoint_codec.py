@@ -15,14 +15,7 @@ from graspsim.registry import policy_entry
 from policies.networks.factories import build_network
 from policies.registry import ARCHITECTURES
 
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    torch.manual_seed(0)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")  # tests/conftest.py
 
 
 class Small(torch.nn.Module):

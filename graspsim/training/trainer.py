@@ -325,7 +325,8 @@ class TrainingRun:
         return {
             "command": s.command,
             "dataset_manifest_sha256": self.manifest_sha256,
-            "dataset": str(Path(s.data).resolve()),
+            # as the command gave it: a shipped checkpoint carries no path of the machine that trained it
+            "dataset": str(s.data),
             "epochs": s.epochs,
             "epoch": self.progress.epoch,
             "step": self.progress.global_step,
