@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import re
+import sys
 from typing import Any
 
 import numpy as np
@@ -246,9 +247,11 @@ def check_map_network(policy: Any, obs: Observation, spec: str) -> None:
 
 
 def is_map_network(policy: object) -> bool:
-    from graspsim.map_adapter import MapNetworkPolicy
-
-    return isinstance(policy, MapNetworkPolicy)
+    """Whether the policy is a map network behind graspsim's adapter.  Without importing the adapter: it
+    imports torch, a second of start-up that a policy built without it (the oracle, a heuristic) never needs,
+    and no MapNetworkPolicy can exist before its module is imported."""
+    adapter = sys.modules.get("graspsim.map_adapter")
+    return adapter is not None and isinstance(policy, adapter.MapNetworkPolicy)
 
 
 def check_policy(policy: Any, config: AttemptConfig, spec: str) -> None:

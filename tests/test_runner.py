@@ -245,6 +245,7 @@ def test_a_pool_started_early_is_shut_down_when_the_request_is_refused(tmp_path,
     from graspsim.protocol.backends import ProcessPoolBackend
 
     backend = ProcessPoolBackend(2)
+    before = set(multiprocessing.active_children())  # an earlier run's workers may still be exiting
 
     def refuse(config):
         assert backend._started is not None  # the workers were spawned before the scene check
@@ -253,5 +254,30 @@ def test_a_pool_started_early_is_shut_down_when_the_request_is_refused(tmp_path,
     monkeypatch.setattr(graspsim.config, "validate_scene", refuse, raising=False)
     with pytest.raises(SpecError, match="cone"):
         run_protocol(REQUEST, tmp_path / "refused", backend=backend)
-    assert backend._started is None and not multiprocessing.active_children()
+    assert backend._started is None and not set(multiprocessing.active_children()) - before
     assert not (tmp_path / "refused").exists()
+
+
+@pytest.mark.slow
+def test_two_workers_are_this_process_and_one_spawned(one_worker_run, tmp_path, monkeypatch):
+    """ProcessPoolBackend(2) spawns one process and runs attempts in this one too (it has imported everything
+    already): both take attempts, and the records are the serial run's."""
+    import multiprocessing
+
+    import graspsim.protocol.backends as backends
+
+    here: list[int] = []
+    run_here = backends.run_attempt
+
+    def counted(rig, policy, seed, index):
+        here.append(index)
+        return run_here(rig, policy, seed, index)
+
+    monkeypatch.setattr(backends, "run_attempt", counted)
+    spawned: list[int] = []
+    run_protocol(
+        REQUEST, tmp_path / "w2", workers=2, on_record=lambda _: spawned.append(len(multiprocessing.active_children()))
+    )
+    assert set(spawned) == {1}
+    assert 0 < len(here) < REQUEST.attempts  # the spawned worker took the rest
+    assert _strip_timings(_records(one_worker_run)) == _strip_timings(_records(tmp_path / "w2"))

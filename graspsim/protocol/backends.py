@@ -1,8 +1,8 @@
 """Where attempts run: a Backend maps a run's pending attempt indices to finished records.
 
 Records may come back in any order (each carries its index); an attempt depends only on (seed, index), so
-every backend gives the same records.  SerialBackend runs them in this process; ProcessPoolBackend in
-spawned worker processes, each building its Rig and policy once.  Another scheduler (a Ray cluster, say)
+every backend gives the same records.  SerialBackend runs them in this process; ProcessPoolBackend in this
+process and spawned worker processes, each building its Rig and policy once.  Another scheduler (a Ray cluster, say)
 is one more class with the same `map`.
 """
 
@@ -46,22 +46,34 @@ class SerialBackend:
 
 
 class ProcessPoolBackend:
-    """Spawned worker processes; a bounded window of submissions (window x workers in flight), so an
-    interrupted run has little in flight; workers exit when their parent dies, kill -9 included."""
+    """`workers` processes running attempts: this one and `workers - 1` spawned ones.  This process runs
+    attempts too, between collecting its workers' records: it has imported everything already, so it starts
+    a run a second before a spawned worker can (each spends about 1.3 s of a core importing and building its
+    Rig), and two workers on two cores spawn one process, not two.  A bounded window of submissions (window
+    per spawned worker in flight) keeps an interrupted run's lost work small; spawned workers exit when their
+    parent dies, kill -9 included."""
 
     def __init__(self, workers: int, window: int = 2) -> None:
         self.workers = max(1, workers)
         self.window = max(1, window)
         self._started: tuple[RunRequest, ProcessPoolExecutor] | None = None
 
+    @property
+    def spawned(self) -> int:
+        """How many worker processes a run spawns: every worker but this process."""
+        return self.workers - 1
+
     def start(self, request: RunRequest) -> None:
         """Spawn the workers now, each loading the scene and the policy, so their second or so of start-up runs
         while the caller still checks the request (run_protocol's validate_request); stop_unused() after."""
-        if self._started is None:
-            pool = spawn_pool(self.workers, _init_worker, request.config, request.policy)
-            for _ in range(self.workers):  # a pool spawns its processes at the first submissions
+        if self._started is None and self.spawned > 0:
+            pool = self._spawn(request)
+            for _ in range(self.spawned):  # a pool spawns its processes at the first submissions
                 pool.submit(_worker_ready)
             self._started = (request, pool)
+
+    def _spawn(self, request: RunRequest) -> ProcessPoolExecutor:
+        return spawn_pool(self.spawned, _init_worker, request.config, request.policy, share_of=self.workers)
 
     def stop_unused(self) -> None:
         """Shut down workers start() spawned that map() did not take (a refused request, or nothing to run)."""
@@ -76,15 +88,44 @@ class ProcessPoolBackend:
         if started is not None and started[0] != request:  # spawned for another request: not these workers
             started[1].shutdown(cancel_futures=True)
             started = None
-        pool = (
-            started[1]
-            if started is not None
-            else spawn_pool(self.workers, _init_worker, request.config, request.policy)
-        )
-        with pool:
-            yield from windowed_results(
-                lambda i: pool.submit(_run_in_worker, request.seed, i), indices, self.window * self.workers
-            )
+        if self.spawned == 0:
+            yield from SerialBackend().map(request, indices)
+            return
+        pool = started[1] if started is not None else self._spawn(request)
+        try:
+            yield from self._share(pool, request, indices)
+        finally:  # nothing is pending after a whole run: the workers exit on their own, unwaited for
+            pool.shutdown(wait=False, cancel_futures=True)
+
+    def _share(self, pool: ProcessPoolExecutor, request: RunRequest, indices: Sequence[int]) -> Iterator[Record]:
+        """The attempts, each taken by whichever is free first: a spawned worker (kept `window` deep in
+        submissions) or this process, which runs the next pending attempt itself whenever its workers have
+        enough, and hands on their finished records between its own."""
+        queue = iter(indices)
+        limit = self.window * self.spawned
+        running: set[Future[Record]] = set()
+        rig: Rig | None = None
+        policy: Any = None
+        while True:
+            finished = {f for f in running if f.done()}
+            running -= finished
+            for future in finished:
+                yield future.result()
+            while len(running) < limit:
+                following = next(queue, None)
+                if following is None:
+                    break
+                running.add(pool.submit(_run_in_worker, request.seed, following))
+            own = next(queue, None)
+            if own is None:
+                break
+            if rig is None:
+                rig, policy = Rig(request.config), load_policy(request.policy)
+            yield run_attempt(rig, policy, request.seed, own)
+        while running:
+            finished, running = wait(running, return_when=FIRST_COMPLETED)
+            for future in finished:
+                yield future.result()
 
 
 def worker_threads(workers: int) -> int:
@@ -92,13 +133,16 @@ def worker_threads(workers: int) -> int:
     return max(1, (os.cpu_count() or 1) // workers)
 
 
-def spawn_pool(workers: int, initializer: Callable[..., None], *initargs: Any) -> ProcessPoolExecutor:
-    """`workers` spawned processes, each started by initializer(*initargs, its thread share)."""
+def spawn_pool(
+    workers: int, initializer: Callable[..., None], *initargs: Any, share_of: int | None = None
+) -> ProcessPoolExecutor:
+    """`workers` spawned processes, each started by initializer(*initargs, its thread share): the cores
+    divided among `share_of` processes running attempts (default: the spawned ones alone)."""
     return ProcessPoolExecutor(
         max_workers=workers,
         mp_context=multiprocessing.get_context("spawn"),
         initializer=initializer,
-        initargs=(*initargs, worker_threads(workers)),
+        initargs=(*initargs, worker_threads(share_of or workers)),
     )
 
 

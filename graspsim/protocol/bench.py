@@ -560,9 +560,10 @@ def worker_counts(workers_max: int) -> list[int]:
 
 
 def measure_throughput(request: BenchRequest, workers: int, out_dir: Path) -> dict[str, Any]:
-    """N attempts through run_protocol with `workers` (one: in this process, as `graspsim run` does), into a
-    fresh run directory; `steady_attempts_per_s` leaves out each worker's start-up (the first `workers`
-    records), so it says what a long run gets per second."""
+    """N attempts through run_protocol with `workers` (one: in this process, as `graspsim run` does; more:
+    this process and workers - 1 spawned ones), into a fresh run directory.  `steady_attempts_per_s` is the
+    rate over the run's second half, once every spawned worker has long started (this process runs attempts
+    while they start up, so the first records do not say when all are running): what a long run gets."""
     from graspsim.protocol.request import RunRequest
     from graspsim.protocol.runner import run_protocol
 
@@ -575,7 +576,7 @@ def measure_throughput(request: BenchRequest, workers: int, out_dir: Path) -> di
         on_record=lambda _: arrivals.append(time.perf_counter()),
     )
     wall_s = time.perf_counter() - start
-    later = arrivals[workers - 1 :]  # from the moment every worker has finished one attempt
+    later = arrivals[len(arrivals) // 2 :]
     steady = (len(later) - 1) / (later[-1] - later[0]) if len(later) > 1 and later[-1] > later[0] else None
     return {
         "workers": workers,
