@@ -54,6 +54,7 @@ class ExecutionContext:
     planner: Any = None
     pose: Any = None  # the GraspPose planned before the phases ran
     _labels: dict[int, str] = field(default_factory=dict, repr=False)  # geom id -> what the stop names
+    _force_view: np.ndarray | None = field(default=None, repr=False)  # _robot_force's view of sensordata
 
     @property
     def dt_ctrl(self) -> float:
@@ -69,6 +70,32 @@ class ExecutionContext:
     def step(self, monitors: Sequence[Monitor] = ()) -> bool:
         """One control period of physics, one step at a time so the protective stop sees every step's force;
         False (and the reason in the Trace) when the state blew up or the stop halted the arm."""
+        if self.before_step is not None or self.on_step is not None:
+            return self._step_with_hooks(monitors)
+        # the same steps and the same force arithmetic as _step_with_hooks, without a call per step: 3,500
+        # steps an attempt made its per-step Python a tenth of the physics
+        scene, trace, stop_n = self.scene, self.trace, self.stop_n
+        model, data, mj_step, clock = scene.model, scene.data, mujoco.mj_step, time.perf_counter
+        armed = math.isfinite(stop_n)
+        force = self._robot_force()
+        inside, steps = 0.0, self.cfg.control_period_steps
+        for done in range(1, steps + 1):
+            t0 = clock()
+            mj_step(model, data)
+            inside += clock() - t0
+            if armed:
+                fx, fy, fz = force.tolist()
+                net = math.sqrt(fx * fx + fy * fy + fz * fz)
+                if net > trace.robot_force_n:
+                    trace.robot_force_n = net
+                    if net > stop_n and scene.unstable_reason() is None:
+                        self._count(done, inside)
+                        return self._protective_stop(net)
+        self._count(steps, inside)
+        return self._period_end(monitors)
+
+    def _step_with_hooks(self, monitors: Sequence[Monitor]) -> bool:
+        """step() with a hook before or after every physics step (the push, a video's frames)."""
         armed = math.isfinite(self.stop_n)
         tally = self._tally()
         for _ in range(self.cfg.control_period_steps):
@@ -80,6 +107,9 @@ class ExecutionContext:
                 self.trace.robot_force_n = force
                 if force > self.stop_n and self.scene.unstable_reason() is None:
                     return self._protective_stop(force)
+        return self._period_end(monitors)
+
+    def _period_end(self, monitors: Sequence[Monitor]) -> bool:
         reason = self.scene.unstable_reason()
         if reason is not None:
             self.trace.unstable = reason
@@ -87,6 +117,20 @@ class ExecutionContext:
         for monitor in monitors:
             monitor(self)
         return True
+
+    def _count(self, steps: int, seconds: float) -> None:
+        tally = self._tally()
+        tally[0] += steps
+        tally[1] += seconds
+        self.physics_steps += steps
+
+    def _robot_force(self) -> np.ndarray:
+        """A view of the robot's net contact force in sensordata (kept: a fresh view every step cost more than
+        the reading)."""
+        if self._force_view is None:
+            adr = self.scene.robot_force_adr
+            self._force_view = self.scene.data.sensordata[adr : adr + 3]
+        return self._force_view
 
     def _tally(self) -> list:
         """The running [steps, seconds inside mj_step] of the phase running (the Trace's `physics`)."""
@@ -163,8 +207,7 @@ def robot_net_force(ctx: ExecutionContext) -> float:
     fingertips driven onto a box, or the arm onto the desk, add up.  MuJoCo computes it inside the step: the
     scene's contact sensor over the robot's subtree with reduce="netforce" (scene/tabletop.py), which equals
     the sum of cfrc_ext over the robot's bodies after mj_rnePostConstraint to rounding (tests/test_physics.py)."""
-    adr = ctx.scene.robot_force_adr
-    fx, fy, fz = ctx.scene.data.sensordata[adr : adr + 3]
+    fx, fy, fz = ctx._robot_force().tolist()
     return math.sqrt(fx * fx + fy * fy + fz * fz)
 
 
