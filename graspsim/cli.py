@@ -649,7 +649,16 @@ def cmd_bench(args: argparse.Namespace) -> int:
     out = check_out(Path(args.out), "--out", folder=False) if args.out else None
     ref = _policy_ref(args)
     policy = _checked_policy(ref, config)  # before any scene or worker: a broken policy fails in a second
-    request = BenchRequest(config, ref, args.attempts, args.seed, args.workers_max, args.render_repeats, skip)
+    request = BenchRequest(
+        config,
+        ref,
+        args.attempts,
+        args.seed,
+        args.workers_max,
+        args.render_repeats,
+        skip,
+        workers_attempts=args.workers_attempts,
+    )
     result = run_bench(request, policy, log=lambda line: print(line, file=sys.stderr, flush=True))
     text = json.dumps(result, indent=1)
     if out is not None:
@@ -1022,11 +1031,18 @@ def _add_bench(sub: Any) -> None:
     _add_policy_args(bench, "oracle")
     _add_config_args(bench, "bench")
     bench.add_argument(
-        "--attempts", type=_positive_int, default=20, metavar="N", help="attempts timed (per section and worker count)"
+        "--attempts", type=_positive_int, default=20, metavar="N", help="attempts timed (phases, floor, worker memory)"
     )
     _add_seed(bench, index=False)
     bench.add_argument(
         "--workers-max", type=_positive_int, default=2, metavar="N", help="attempts/s for 1, 2, 4, ... N workers"
+    )
+    bench.add_argument(
+        "--workers-attempts",
+        type=_positive_int,
+        default=100,
+        metavar="N",
+        help="attempts in each worker count's run (attempts/s over a whole run and its second half)",
     )
     bench.add_argument(
         "--render-repeats", type=_positive_int, default=10, metavar="N", help="timed renders per camera, size and stage"

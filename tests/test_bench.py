@@ -119,7 +119,7 @@ def test_render_rows_cover_every_preset_at_both_sizes():
 
 
 def test_workers_start_and_scale_through_the_backend():
-    workers = measure_workers(BenchRequest(AttemptConfig(), ORACLE, attempts=2, workers_max=2))
+    workers = measure_workers(BenchRequest(AttemptConfig(), ORACLE, attempts=2, workers_max=2, workers_attempts=3))
     start = workers["start"]
     assert start["attempts"] == 2
     assert start["startup_s"] > start["rig_build_s"] > 0  # spawning and importing come on top of the build
@@ -127,7 +127,7 @@ def test_workers_start_and_scale_through_the_backend():
     assert start["peak_rss_kb"] >= start["rss_after_attempts_kb"]
     runs = workers["throughput"]
     assert [run["workers"] for run in runs] == [1, 2]
-    assert all(run["attempts"] == 2 and _positive(run["attempts_per_s"]) for run in runs)
+    assert all(run["attempts"] == 3 and _positive(run["attempts_per_s"]) for run in runs)
     assert runs[0]["speedup"] == 1.0 and _positive(runs[1]["speedup"])
 
 

@@ -56,7 +56,9 @@ Log = Callable[[str], None]
 
 @dataclass(frozen=True)
 class BenchRequest:
-    """What to measure: the attempts' config and policy, how many attempts (every section), which sections."""
+    """What to measure: the attempts' config and policy, how many attempts (the phases, the floor and a worker's
+    memory), how many in each run of the throughput (more: a spawned worker's second of start-up must not be
+    most of the run), which sections."""
 
     config: AttemptConfig
     policy: PolicyRef
@@ -65,6 +67,7 @@ class BenchRequest:
     workers_max: int = 2
     render_repeats: int = 10
     skip: frozenset[str] = frozenset()
+    workers_attempts: int = 100
 
     def wants(self, section: str) -> bool:
         return section not in self.skip
@@ -89,6 +92,7 @@ def run_bench(request: BenchRequest, policy: Any = None, log: Log | None = None)
             "attempts": request.attempts,
             "seed": request.seed,
             "workers_max": request.workers_max,
+            "workers_attempts": request.workers_attempts,
             "render_repeats": request.render_repeats,
         },
         "skipped": sorted(request.skip),
@@ -108,7 +112,8 @@ def run_bench(request: BenchRequest, policy: Any = None, log: Log | None = None)
         if "machine" in result:
             result["machine"]["gl_renderer"] = result["render"].get("gl_renderer")
     if request.wants("workers"):
-        say(f"bench: worker start-up and attempts per second for {worker_counts(request.workers_max)} workers")
+        counts = worker_counts(request.workers_max)
+        say(f"bench: worker start-up, and {request.workers_attempts} attempts with each of {counts} workers")
         result["workers"] = measure_workers(request)
     return result
 
@@ -560,8 +565,8 @@ def worker_counts(workers_max: int) -> list[int]:
 
 
 def measure_throughput(request: BenchRequest, workers: int, out_dir: Path) -> dict[str, Any]:
-    """N attempts through run_protocol with `workers` (one: in this process, as `graspsim run` does; more:
-    this process and workers - 1 spawned ones), into a fresh run directory.  `steady_attempts_per_s` is the
+    """`workers_attempts` attempts through run_protocol with `workers` (one: in this process, as `graspsim run`
+    does; more: this process and workers - 1 spawned ones), into a fresh run directory.  `steady_attempts_per_s` is the
     rate over the run's second half, once every spawned worker has long started (this process runs attempts
     while they start up, so the first records do not say when all are running): what a long run gets."""
     from graspsim.protocol.request import RunRequest
@@ -570,7 +575,7 @@ def measure_throughput(request: BenchRequest, workers: int, out_dir: Path) -> di
     arrivals: list[float] = []
     start = time.perf_counter()
     run_protocol(
-        RunRequest(request.config, request.policy, request.attempts, request.seed),
+        RunRequest(request.config, request.policy, request.workers_attempts, request.seed),
         out_dir,
         workers=workers,
         on_record=lambda _: arrivals.append(time.perf_counter()),
