@@ -77,13 +77,13 @@ class ExecutionContext:
         scene, trace, stop_n = self.scene, self.trace, self.stop_n
         model, data, mj_step, clock = scene.model, scene.data, mujoco.mj_step, time.perf_counter
         armed = math.isfinite(stop_n)
-        force = self._robot_force()
+        force = self._robot_force() if armed else None  # unarmed (the observation move): no sensor is read
         inside, steps = 0.0, self.cfg.control_period_steps
         for done in range(1, steps + 1):
             t0 = clock()
             mj_step(model, data)
             inside += clock() - t0
-            if armed:
+            if force is not None:
                 fx, fy, fz = force.tolist()
                 net = math.sqrt(fx * fx + fy * fy + fz * fz)
                 if net > trace.robot_force_n:
