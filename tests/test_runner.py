@@ -281,3 +281,17 @@ def test_two_workers_are_this_process_and_one_spawned(one_worker_run, tmp_path, 
     assert set(spawned) == {1}
     assert 0 < len(here) < REQUEST.attempts  # the spawned worker took the rest
     assert _strip_timings(_records(one_worker_run)) == _strip_timings(_records(tmp_path / "w2"))
+
+
+@pytest.mark.slow
+def test_a_pool_without_this_process_runs_every_attempt_in_its_workers(one_worker_run, tmp_path, monkeypatch):
+    import graspsim.protocol.backends as backends
+
+    here: list[int] = []
+    run_here = backends.run_attempt
+    monkeypatch.setattr(backends, "run_attempt", lambda *args: here.append(args[3]) or run_here(*args))
+    backend = backends.ProcessPoolBackend(2, run_here=False)
+    assert backend.spawned == 2
+    run_protocol(REQUEST, tmp_path / "spawned", backend=backend)
+    assert here == []
+    assert _strip_timings(_records(one_worker_run)) == _strip_timings(_records(tmp_path / "spawned"))

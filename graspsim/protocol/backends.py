@@ -51,17 +51,19 @@ class ProcessPoolBackend:
     a run a second before a spawned worker can (each spends about 1.3 s of a core importing and building its
     Rig), and two workers on two cores spawn one process, not two.  A bounded window of submissions (window
     per spawned worker in flight) keeps an interrupted run's lost work small; spawned workers exit when their
-    parent dies, kill -9 included."""
+    parent dies, kill -9 included.  run_here=False keeps every attempt in spawned workers (`workers` of them),
+    for a caller that wants this process out of the attempts' way."""
 
-    def __init__(self, workers: int, window: int = 2) -> None:
+    def __init__(self, workers: int, window: int = 2, run_here: bool = True) -> None:
         self.workers = max(1, workers)
         self.window = max(1, window)
+        self.run_here = run_here
         self._started: tuple[RunRequest, ProcessPoolExecutor] | None = None
 
     @property
     def spawned(self) -> int:
-        """How many worker processes a run spawns: every worker but this process."""
-        return self.workers - 1
+        """How many worker processes a run spawns: every worker but this process, or all with run_here off."""
+        return self.workers - 1 if self.run_here else self.workers
 
     def start(self, request: RunRequest) -> None:
         """Spawn the workers now, each loading the scene and the policy, so their second or so of start-up runs
@@ -93,7 +95,12 @@ class ProcessPoolBackend:
             return
         pool = started[1] if started is not None else self._spawn(request)
         try:
-            yield from self._share(pool, request, indices)
+            if self.run_here:
+                yield from self._share(pool, request, indices)
+            else:
+                yield from windowed_results(
+                    lambda i: pool.submit(_run_in_worker, request.seed, i), indices, self.window * self.spawned
+                )
         finally:  # nothing is pending after a whole run: the workers exit on their own, unwaited for
             pool.shutdown(wait=False, cancel_futures=True)
 
