@@ -48,7 +48,7 @@ class SerialBackend:
 class ProcessPoolBackend:
     """`workers` processes running attempts: this one and `workers - 1` spawned ones.  This process runs
     attempts too, between collecting its workers' records: it has imported everything already, so it starts
-    a run a second before a spawned worker can (each spends about 1.3 s of a core importing and building its
+    a run a second before a spawned worker can (each spends about 1.2 s of a core importing and building its
     Rig), and two workers on two cores spawn one process, not two.  A bounded window of submissions (window
     per spawned worker in flight) keeps an interrupted run's lost work small; spawned workers exit when their
     parent dies, kill -9 included.  run_here=False keeps every attempt in spawned workers (`workers` of them),
