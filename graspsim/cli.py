@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import difflib
 import json
 import sys
 from collections.abc import Callable, Sequence
@@ -1149,7 +1150,7 @@ def parse_args(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> a
     command = " ".join(words)
     if extra:
         flag = next((token.split("=")[0] for token in extra if token.startswith("-")), None)
-        hint = _REFUSED_HINTS.get((command, flag or ""))
+        hint = _REFUSED_HINTS.get((command, flag or "")) or _close_flag(own, flag)
         message = f"unrecognized arguments: {' '.join(extra)}"
         if flag:
             message = f"{command} takes no {flag} (given: {' '.join(extra)})" + (f"; {hint}" if hint else "")
@@ -1159,6 +1160,15 @@ def parse_args(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> a
             "the following arguments are required: --out (a PNG file or a folder), unless RUN_DIR or --video is given"
         )
     return args
+
+
+def _close_flag(parser: argparse.ArgumentParser, flag: str | None) -> str | None:
+    """"did you mean --attempts?" for a mistyped flag the command has one close to; None otherwise."""
+    if not flag or not flag.startswith("--"):
+        return None
+    known = [name for action in parser._actions for name in action.option_strings if name.startswith("--")]
+    close = difflib.get_close_matches(flag, known, n=1, cutoff=0.75)
+    return f"did you mean {close[0]}?" if close else None
 
 
 def _one_line(exc: BaseException) -> str:

@@ -400,3 +400,22 @@ def test_an_unexpected_error_is_one_line_unless_debug(monkeypatch, capsys):
         main(["--debug", "objects"])
     with pytest.raises(ZeroDivisionError):
         main(["objects", "--debug"])
+
+
+@pytest.mark.parametrize(
+    ("argv", "suggestion"),
+    [
+        (["run", "--policy", "oracle", "--atempts", "5"], "did you mean --attempts?"),
+        (["bench", "--worker-attempts", "5"], "did you mean --workers-attempts?"),
+        (["run", "--policy", "oracle", "--seeed", "3"], "did you mean --seed?"),
+    ],
+)
+def test_a_mistyped_flag_names_the_flag_it_is_close_to(argv, suggestion, capsys):
+    assert _exit_code(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert f"takes no {argv[-2]}" in err and err.endswith(f"{suggestion} (see graspsim {argv[0]} --help)"), err
+
+
+def test_a_flag_close_to_none_gets_no_suggestion(capsys):
+    assert _exit_code(["run", "--policy", "oracle", "--zzz", "5"]) == 2
+    assert "did you mean" not in capsys.readouterr().err
