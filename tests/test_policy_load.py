@@ -375,3 +375,37 @@ def test_a_network_file_takes_the_documented_policy_args(tmp_path):
     check_policy(policy, AttemptConfig(), str(path))
     with pytest.raises(PolicyError, match=r"size = 0 \(--policy-arg\) must be an integer side"):
         load_policy(PolicyRef(str(path), (("size", 0),)))
+
+
+@pytest.mark.slow
+def test_a_factory_that_fails_only_in_a_spawned_worker_stops_the_run_resumably(tmp_path):
+    """The main process checks the policy and runs attempts too; a factory that cannot work in a spawned worker
+    (here: it refuses any child process) stops the run with one sentence saying so, and the same command with
+    --workers 1 finishes it."""
+    path = _policy_file(
+        tmp_path,
+        """
+        import multiprocessing
+
+        from graspsim import GraspPrediction
+
+
+        class Centre:
+            def predict(self, obs):
+                return GraspPrediction(obs.width / 2, obs.height / 2, 0.0, 30.0)
+
+
+        def make_policy():
+            if multiprocessing.parent_process() is not None:
+                raise RuntimeError("no licence server in this process")
+            return Centre()
+        """,
+    )
+    out = tmp_path / "run"
+    done = _run_cli(out, "--policy", f"{path}:make_policy", "--workers", "2")
+    assert done.returncode == 2, done.stderr
+    assert "a worker process could not set up the run" in done.stderr and "no licence server" in done.stderr
+    assert "Traceback" not in done.stderr
+    again = _run_cli(out, "--policy", f"{path}:make_policy", "--workers", "1")
+    assert again.returncode == 0, again.stderr
+    assert len((out / "attempts.jsonl").read_text().splitlines()) == 2
