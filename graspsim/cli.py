@@ -757,12 +757,13 @@ def _policy_rows() -> list[dict[str, Any]]:
     """Every registered policy (graspsim's and any installed package's), parameters counted without weights."""
     rows = []
     for entry in registered_policies().values():
+        parts = entry.parameter_parts()  # builds the networks (on the meta device): once per entry
         rows.append(
             {
                 "name": entry.name,
                 "inputs": entry.inputs,
-                "parameters": entry.parameter_count(),
-                "parameter_parts": entry.parameter_parts(),
+                "parameters": sum(parts.values()),
+                "parameter_parts": parts,
                 "checkpoint": str(entry.checkpoint) if entry.checkpoint_present() else None,
                 "needs_checkpoint": entry.needs_checkpoint,
                 "paper": entry.paper.citation() if entry.paper else None,
