@@ -69,60 +69,39 @@ class ExecutionContext:
 
     def step(self, monitors: Sequence[Monitor] = ()) -> bool:
         """One control period of physics, one step at a time so the protective stop sees every step's force;
-        False (and the reason in the Trace) when the state blew up or the stop halted the arm."""
-        if self.before_step is not None or self.on_step is not None:
-            return self._step_with_hooks(monitors)
-        # the same steps and the same force arithmetic as _step_with_hooks, without a call per step: 3,500
-        # steps an attempt made its per-step Python a tenth of the physics
+        False (and the reason in the Trace) when the state blew up or the stop halted the arm.
+
+        The loop is physics_step written out (3,500 steps an attempt: a call per step cost more than the step's
+        bookkeeping), with the force sensor's view kept and read only while the stop is armed."""
         scene, trace, stop_n = self.scene, self.trace, self.stop_n
         model, data, mj_step, clock = scene.model, scene.data, mujoco.mj_step, time.perf_counter
-        armed = math.isfinite(stop_n)
-        force = self._robot_force() if armed else None  # unarmed (the observation move): no sensor is read
-        inside, steps = 0.0, self.cfg.control_period_steps
-        for done in range(1, steps + 1):
+        before, after = self.before_step, self.on_step
+        force = self._robot_force() if math.isfinite(stop_n) else None  # unarmed (the observation move): no read
+        tally = self._tally()
+        for _ in range(self.cfg.control_period_steps):
+            if before is not None:
+                before(self)
             t0 = clock()
             mj_step(model, data)
-            inside += clock() - t0
+            tally[1] += clock() - t0
+            tally[0] += 1
+            self.physics_steps += 1
+            if after is not None:
+                after(self)
             if force is not None:
                 fx, fy, fz = force.tolist()
                 net = math.sqrt(fx * fx + fy * fy + fz * fz)
                 if net > trace.robot_force_n:
                     trace.robot_force_n = net
                     if net > stop_n and scene.unstable_reason() is None:
-                        self._count(done, inside)
                         return self._protective_stop(net)
-        self._count(steps, inside)
-        return self._period_end(monitors)
-
-    def _step_with_hooks(self, monitors: Sequence[Monitor]) -> bool:
-        """step() with a hook before or after every physics step (the push, a video's frames)."""
-        armed = math.isfinite(self.stop_n)
-        tally = self._tally()
-        for _ in range(self.cfg.control_period_steps):
-            self.physics_step(tally)
-            if not armed:
-                continue
-            force = robot_net_force(self)
-            if force > self.trace.robot_force_n:
-                self.trace.robot_force_n = force
-                if force > self.stop_n and self.scene.unstable_reason() is None:
-                    return self._protective_stop(force)
-        return self._period_end(monitors)
-
-    def _period_end(self, monitors: Sequence[Monitor]) -> bool:
-        reason = self.scene.unstable_reason()
+        reason = scene.unstable_reason()
         if reason is not None:
-            self.trace.unstable = reason
+            trace.unstable = reason
             return False
         for monitor in monitors:
             monitor(self)
         return True
-
-    def _count(self, steps: int, seconds: float) -> None:
-        tally = self._tally()
-        tally[0] += steps
-        tally[1] += seconds
-        self.physics_steps += steps
 
     def _robot_force(self) -> np.ndarray:
         """A view of the robot's net contact force in sensordata (kept: a fresh view every step cost more than
@@ -136,10 +115,10 @@ class ExecutionContext:
         """The running [steps, seconds inside mj_step] of the phase running (the Trace's `physics`)."""
         return self.trace.physics.setdefault(self.trace.phase_reached, [0, 0.0])
 
-    def physics_step(self, tally: list | None = None) -> None:
+    def physics_step(self) -> None:
         """One mj_step, counted and timed under the phase running (the Trace's `physics`: what `graspsim
         bench` sets against the physics floor to find the harness's own cost)."""
-        tally = self._tally() if tally is None else tally
+        tally = self._tally()
         scene = self.scene
         if self.before_step is not None:
             self.before_step(self)
