@@ -274,3 +274,24 @@ def test_of_several_grasps_the_one_nearest_the_target_is_followed():
     assert nearest_candidate(best_elsewhere, target, 0.04) == 2  # the nearest, not the best
     assert nearest_candidate([(0.30, 0.0, 0.05), (0.25, 0.0, 0.05)], target, 0.04) == 0  # none near: the best
     assert nearest_candidate([(0.12, 0.0, 0.05)], target, 0.04) == 0
+
+
+def test_a_later_candidate_that_is_no_valid_grasp_is_left_out():
+    """predict_world keeps the best grasp and every later valid one; a later item that is not a grasp, or a grasp
+    outside the image, is dropped, and the re-prediction still stands."""
+    from graspsim import GraspPrediction
+
+    oracle = _oracle()
+
+    class Padded:
+        needs = oracle.needs
+
+        def predict(self, obs):
+            best = oracle.predict(obs)
+            best = best[0] if isinstance(best, list) else best
+            return [best, "not a grasp", GraspPrediction(-50.0, -50.0, 0.0, 30.0), best]
+
+    record = run_attempt(_rig("primitives", "closed-loop"), Padded(), 0, 0)
+    predictions = record["closed_loop"]["predictions"]
+    assert predictions and all("refused" not in str(p.get("verdict")) for p in predictions), predictions
+    assert all(p.get("candidates") == 2 for p in predictions)

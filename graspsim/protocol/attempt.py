@@ -21,7 +21,7 @@ import numpy as np
 from graspsim.control.execute import PhaseHook
 from graspsim.control.trace import PhaseTimer, Trace
 from graspsim.errors import InvalidPredictionError
-from graspsim.grasp import coerce_prediction, to_world
+from graspsim.grasp import GraspPrediction, coerce_prediction, to_world
 from graspsim.policy import policy_needs
 from graspsim.protocol.rig import Rig
 from graspsim.protocol.seeds import attempt_rng, sensor_rng
@@ -135,11 +135,15 @@ def _execute(
             raw = call_with_time_limit(policy.predict, obs, limit_s)
         except PolicyTimeout:
             raise RuntimeError(f"policy.predict took longer than {limit_s:g} s") from None
-        best = coerce_prediction(raw)
-        candidates = [(to_world(best, obs, rig.config.execution, DESK_TOP_Z), jsonable(best.to_dict()))]
+        def placed(prediction: GraspPrediction) -> tuple[Any, dict[str, Any]]:
+            return to_world(prediction, obs, rig.config.execution, DESK_TOP_Z), jsonable(prediction.to_dict())
+
+        candidates = [placed(coerce_prediction(raw))]
         for other in list(raw)[1:] if isinstance(raw, (list, tuple)) else []:
+            if not isinstance(other, GraspPrediction):  # not a grasp at all: left out, as an invalid one is
+                continue
             try:
-                candidates.append((to_world(other, obs, rig.config.execution, DESK_TOP_Z), jsonable(other.to_dict())))
+                candidates.append(placed(other))
             except InvalidPredictionError:
                 continue
         return candidates
