@@ -197,7 +197,7 @@ class ClosedLoopApproach:
         caps = np.asarray(joint_speed_caps(cfg, ctx.scene.robot.joint_speed_limits_rad_s), dtype=float)
         ctrl = d.ctrl[h.arm_actuators].copy()
         tcp, rotation = ik.tcp_pose(ctrl)
-        tcp_yaw = math.atan2(rotation[1, 0], rotation[0, 0])
+        tcp_yaw = _yaw(rotation)
         goal = self._goal(ik, ctx.paths["pregrasp"][-1], tcp_yaw)
         velocity = np.zeros(3)
         camera_above_tcp = float(gripper_facts().tcp_offset[2] - WRIST_CAMERA_POS[2])  # pointing straight down
@@ -243,7 +243,7 @@ class ClosedLoopApproach:
     def _goal(ik: Any, q_pre: np.ndarray, tcp_yaw: float) -> _Goal:
         """The pre-grasp joints' TCP point and yaw, the yaw unwrapped to the nearest turn of the present one."""
         position, rotation = ik.tcp_pose(q_pre)
-        yaw = math.atan2(rotation[1, 0], rotation[0, 0])
+        yaw = _yaw(rotation)
         return _Goal(np.asarray(position, dtype=float), tcp_yaw + math.remainder(yaw - tcp_yaw, 2 * math.pi))
 
     def _predict(
@@ -312,6 +312,11 @@ class ClosedLoopApproach:
         limits = ctx.scene.robot.joint_speed_limits_rad_s
         seconds = path_duration(ctx.cfg, paths["pregrasp"], limits, min_s=ctx.dt_ctrl)
         return ctx.follow(paths["pregrasp"], seconds, self.monitors)
+
+
+def _yaw(rotation: np.ndarray) -> float:
+    """The heading about the vertical of a frame pointing straight down: its x axis's angle in the desk's plane."""
+    return math.atan2(rotation[1, 0], rotation[0, 0])
 
 
 def nearest_candidate(positions: Sequence[Any], target: Sequence[float], gate_m: float) -> int:
