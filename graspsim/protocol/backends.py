@@ -111,8 +111,7 @@ class ProcessPoolBackend:
         queue = iter(indices)
         limit = self.window * self.spawned
         running: set[Future[Record]] = set()
-        rig: Rig | None = None
-        policy: Any = None
+        here = KeptRigBackend()  # this process's Rig and policy, built at its first attempt
         while True:
             finished = {f for f in running if f.done()}
             running -= finished
@@ -126,9 +125,8 @@ class ProcessPoolBackend:
             own = next(queue, None)
             if own is None:
                 break
-            if rig is None:
-                rig, policy = Rig(request.config), load_policy(request.policy)
-            yield run_attempt(rig, policy, request.seed, own)
+            yield from here.map(request, [own])
+        here.close()
         while running:
             finished, running = wait(running, return_when=FIRST_COMPLETED)
             for future in finished:
