@@ -1,5 +1,5 @@
-"""How scenes/household30.toml, scenes/rlgd70.toml and scenes/blobs.toml were made (run once; the TOML files
-are the data, and an id keeps its shape forever: to change a set, add ids and bump its version).
+"""How household30.toml, rlgd70.toml and blobs.toml in graspsim/assets/object_sets/ were made (run once; the TOML
+files are the data, and an id keeps its shape forever: to change a set, add ids and bump its version).
 
     python experiments/make_object_sets.py
 """
@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 import graspsim  # noqa: F401
-from graspsim.paths import SCENES_DIR
+from graspsim.paths import OBJECT_SETS_DIR
 from graspsim.scene.objects import FAMILIES
 
 # the bilateral cross-modal fusion paper's desk: 30 distinct household objects.  Each gets its real mass range
@@ -135,7 +135,7 @@ def write(name: str, description: str, entries: list[tuple], version: int = 1) -
             comment = f"  # {reference}" if mass is None and reference else ""
             lines.append(f"contents = {{ {_fmt(contents)} }}{comment}")
         lines.append("")
-    (SCENES_DIR / f"{name}.toml").write_text("\n".join(lines))
+    (OBJECT_SETS_DIR / f"{name}.toml").write_text("\n".join(lines))
 
 
 def main() -> None:

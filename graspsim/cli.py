@@ -925,8 +925,9 @@ def _add_run(sub: Any) -> None:
         "--protocol",
         default=None,
         metavar="FILE.toml",
-        help="a protocol file (docs/protocols.md; the papers' experiments are in experiments/protocols/): its "
-        "fields, with the config flags, --attempts and --seed typed here laid over them",
+        help="a protocol file, or the name of a shipped one (docs/protocols.md; the papers' experiments: "
+        "bcmfn-ec66, lahnet-lowlight, hmisr-interference, drgnet-target-class, ggcnn-moving, ggcnn-static; the CI "
+        "gate: ci-gate): its fields, with the config flags, --attempts and --seed typed here laid over them",
     )
     first_overridable = len(run._actions)
     _add_config_args(run, "run")

@@ -18,7 +18,7 @@ from graspsim.errors import InvalidPredictionError
 from graspsim.sensors.observation import Observation
 
 MAX_WIDTH_PX = 1000.0  # a width beyond this is absurd for any image graspsim renders
-JAW_WIDTH_M = 0.022  # the fingers' extent across the closing direction (assets/grippers/parallel)
+JAW_WIDTH_M = 0.022  # the fingers' extent across the closing direction (graspsim/assets/grippers/parallel)
 _DEPTH_WINDOW_PX = 3  # half size of the window whose median depth is taken under the centre
 
 

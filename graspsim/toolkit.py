@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from graspsim.grasp import GraspPrediction, robust_depth, wrap_angle
-from graspsim.paths import ASSETS_DIR
+from graspsim.paths import WEIGHTS_DIR
 from graspsim.sensors.observation import Observation
 
 __all__ = [
@@ -32,9 +32,6 @@ __all__ = [
     "world_points",
     "wrap_angle",
 ]
-
-WEIGHTS_DIR = ASSETS_DIR / "weights"
-
 
 def workspace_box(obs: Observation) -> tuple[float, float, float, float]:
     """The work area's bounding box in the image, (u_min, v_min, u_max, v_max) pixels, clipped to the image;
@@ -100,5 +97,5 @@ def object_families() -> tuple[str, ...]:
 
 
 def checkpoint_path(name: str) -> Path:
-    """Where the trained checkpoint of the built-in network `name` lives: assets/weights/NAME.pt."""
+    """Where the trained checkpoint of the built-in network `name` lives: graspsim/assets/weights/NAME.pt."""
     return WEIGHTS_DIR / f"{name}.pt"

@@ -2,7 +2,7 @@
 
 World frame: the desk top is z = 0 and the work area's centre the origin; the robot stands on the desk at
 its near edge (y < 0) facing +y; a fixed camera hangs above the origin looking straight down (Cornell-like).
-assets/scenes/tabletop.xml is the desk, floor and lights; graspsim/scene/tabletop.py sizes it from here.
+graspsim/assets/scenes/tabletop.xml is the desk, floor and lights; graspsim/scene/tabletop.py sizes it from here.
 
 Three areas, from large to small:
 
@@ -146,7 +146,7 @@ def _class_default(root: ET.Element, class_name: str, tag: str, attribute: str) 
 
 @functools.cache
 def gripper_facts() -> GripperFacts:
-    """Opening, TCP and finger geometry from assets/grippers/parallel/gripper.xml (no copies in Python)."""
+    """Opening, TCP and finger geometry from graspsim/assets/grippers/parallel/gripper.xml (no copies in Python)."""
     root = ET.parse(GRIPPER_XML).getroot()
     tcp = _floats(_named(root, "site", GRIPPER_TCP_SITE).get("pos", "0 0 0"))
     jaw = _named(root, "joint", GRIPPER_JAW_JOINTS[0])

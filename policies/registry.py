@@ -3,7 +3,7 @@
 
 A row (graspsim.registry.PolicyEntry) gives the policy's name, its factory, the paper it comes from (authors,
 title, venue and year, as the paper's own text gives them), what it sees, and for a network its architecture,
-adapter, checkpoint (assets/weights/NAME.pt) and parameter count.  The architectures are the `ARCHITECTURES`
+adapter, checkpoint (graspsim/assets/weights/NAME.pt) and parameter count.  The architectures are the `ARCHITECTURES`
 table below: the network class, the input side its paper uses, the adapter that feeds it and the input kinds
 it accepts.  A new network is one Architecture and one `_network(...)` row here and its module in
 policies/networks/; nothing in graspsim changes.

@@ -8,7 +8,7 @@ deterministic as the attempt).  Why the shift by default: the GG-CNN's household
 88 % at 30 degrees), while 3 cm off centre leaves the oracle 40 %.  `shift_m=0, noise_deg=0` is the unchanged
 network.
 
-    graspsim check --protocol experiments/protocols/ci-gate.toml --policy tests/degraded_ggcnn.py:make_policy \
+    graspsim check --protocol graspsim/assets/protocols/ci-gate.toml --policy tests/degraded_ggcnn.py:make_policy \
         --baseline tests/baselines/ci-gate-ggcnn.json
 """
 

@@ -17,6 +17,7 @@ import pytest
 
 import graspsim
 from graspsim.errors import PolicyError
+from graspsim.paths import WEIGHTS_DIR
 from graspsim.registry import ENTRY_POINT_GROUP, registered_policies
 
 REPO = Path(__file__).resolve().parents[1]
@@ -179,7 +180,7 @@ def test_parameters_are_counted_on_the_meta_device(monkeypatch):
 @pytest.mark.parametrize("name", sorted(n for n, e in registered_policies().items() if e.needs_checkpoint))
 def test_every_network_refuses_to_run_without_its_checkpoint(name, tmp_path):
     entry = registered_policies()[name]
-    assert entry.checkpoint == REPO / "assets" / "weights" / f"{name}.pt"
+    assert entry.checkpoint == WEIGHTS_DIR / f"{name}.pt"
     missing = tmp_path / f"{name}.pt"
     with pytest.raises(PolicyError, match="checkpoint") as caught:
         entry.make(checkpoint=str(missing))

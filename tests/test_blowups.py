@@ -3,7 +3,7 @@
 The jaws batted the 50 x 22 x 12 mm eraser into a spin of 50-200 rad/s; in free flight, with no contact,
 implicitfast (which leaves the gyroscopic terms out of its implicit step) pumped energy into that spin every
 step until the eraser left at kilometres per second or MuJoCo raised mjWARN_BADQACC.  The scene now runs the
-full implicit integrator (assets/scenes/tabletop.xml).
+full implicit integrator (graspsim/assets/scenes/tabletop.xml).
 """
 
 from __future__ import annotations

@@ -26,11 +26,12 @@ import pytest
 
 from graspsim.cli import main
 from graspsim.errors import SpecError
+from graspsim.paths import PROTOCOLS_DIR
 from graspsim.policy import PolicyRef
 from graspsim.protocol import check
 
 REPO = Path(__file__).resolve().parents[1]
-GATE = REPO / "experiments" / "protocols" / "ci-gate.toml"
+GATE = PROTOCOLS_DIR / "ci-gate.toml"
 BASELINE = REPO / "tests" / "baselines" / "ci-gate-ggcnn.json"
 DEGRADED = f"{REPO / 'tests' / 'degraded_ggcnn.py'}:make_policy"
 POLICIES = {"unchanged": "ggcnn", "degraded": DEGRADED}

@@ -29,6 +29,7 @@ from graspsim.commands.dataset import AGREEMENT_INTERRUPTED as AGREEMENT_HINT
 from graspsim.commands.evaluate import INTERRUPTED_HINT as EVALUATE_HINT
 from graspsim.commands.train import INTERRUPTED_HINT as TRAIN_HINT
 from graspsim.commands.train import _focus_fraction, _non_negative_float, _positive_float, _probability, _zoom_range
+from graspsim.paths import PROTOCOLS_DIR
 
 
 def _choosers(parser: argparse.ArgumentParser) -> list[argparse._SubParsersAction]:
@@ -44,7 +45,7 @@ def _command_paths(parser: argparse.ArgumentParser, above: tuple[str, ...] = ())
     return paths
 
 
-GATE = str(Path(__file__).resolve().parents[1] / "experiments" / "protocols" / "ci-gate.toml")  # graspsim check's
+GATE = str(PROTOCOLS_DIR / "ci-gate.toml")  # graspsim check's
 GATE_BASELINE = str(Path(__file__).resolve().parent / "baselines" / "ci-gate-ggcnn.json")
 PARSER = build_parser()
 COMMANDS = tuple(_command_paths(PARSER))

@@ -1,5 +1,5 @@
-"""This repository's own physical gate: the shipped GG-CNN (assets/weights/ggcnn.pt) must still grasp as the
-committed baseline says it did, on the 40 attempts of experiments/protocols/ci-gate.toml (docs/ci.md).
+"""This repository's own physical gate: the shipped GG-CNN (graspsim/assets/weights/ggcnn.pt) must still grasp as the
+committed baseline says it did, on the 40 attempts of graspsim/assets/protocols/ci-gate.toml (docs/ci.md).
 
 It runs inside `make test` (so `.ci/run` runs it) through graspsim's own pytest plugin, as a user's CI would.
 tests/test_check.py checks the unchanged network on these same 40 attempts: where it ran first in the session,
@@ -7,7 +7,7 @@ its finished run is reused here (`out=`) rather than run twice.
 When a change to the physics, the scene or the network is meant to change the outcomes, make the baseline again
 (and say why in the commit):
 
-    graspsim check --protocol experiments/protocols/ci-gate.toml --policy ggcnn \
+    graspsim check --protocol graspsim/assets/protocols/ci-gate.toml --policy ggcnn \
         --baseline tests/baselines/ci-gate-ggcnn.json --update-baseline
 """
 
@@ -18,8 +18,10 @@ from pathlib import Path
 import pytest
 from test_check import check_runs
 
+from graspsim.paths import PROTOCOLS_DIR
+
 REPO = Path(__file__).resolve().parents[1]
-GATE = REPO / "experiments" / "protocols" / "ci-gate.toml"
+GATE = PROTOCOLS_DIR / "ci-gate.toml"
 BASELINE = REPO / "tests" / "baselines" / "ci-gate-ggcnn.json"
 MIN_RATE = 0.7  # the baseline lifts 34 of 40 (85 %); below 70 % the network is broken whatever the test says
 

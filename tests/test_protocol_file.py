@@ -13,11 +13,13 @@ import pytest
 from graspsim.cli import build_parser, main, parse_args, run_request
 from graspsim.config import AttemptConfig, ExecutionConfig, SceneConfig, ScoringConfig, SensorConfig, validate_scene
 from graspsim.errors import SpecError
-from graspsim.paths import REPO_ROOT, SCENES_DIR
+from graspsim.paths import OBJECT_SETS_DIR, PROTOCOLS_DIR
 from graspsim.policy import PolicyRef
 from graspsim.protocol.protocol_file import ProtocolFileError, load_protocol, protocol_files
 from graspsim.protocol.request import RunRequest
 from graspsim.scene.scene import Scene
+
+REPO = Path(__file__).resolve().parents[1]
 
 TINY = """
 name = "tiny"
@@ -62,7 +64,7 @@ def test_every_shipped_protocol_loads_and_builds_every_cell():
 
 
 def _shipped(name: str):
-    return load_protocol(REPO_ROOT / "experiments" / "protocols" / f"{name}.toml")
+    return load_protocol(PROTOCOLS_DIR / f"{name}.toml")
 
 
 def test_the_papers_protocols_say_what_the_papers_did():
@@ -145,9 +147,9 @@ def test_a_missing_or_unreadable_file_is_named(tmp_path):
 
 def test_an_object_set_path_is_read_beside_the_protocol(tmp_path, monkeypatch):
     (tmp_path / "sets").mkdir()
-    shutil.copy(SCENES_DIR / "primitives.toml", tmp_path / "sets" / "mine.toml")
+    shutil.copy(OBJECT_SETS_DIR / "primitives.toml", tmp_path / "sets" / "mine.toml")
     path = _write(tmp_path, 'name = "x"\nseed = 0\nattempts = 1\n[scene]\nobjects = "sets/mine.toml"\n')
-    monkeypatch.chdir(SCENES_DIR)  # anywhere but the protocol's folder
+    monkeypatch.chdir(OBJECT_SETS_DIR)  # anywhere but the protocol's folder
     protocol = load_protocol(path)
     assert Path(protocol.base.scene.objects) == (tmp_path / "sets" / "mine.toml").resolve()
     assert load_protocol(_write(tmp_path, TINY)).base.scene.objects == "primitives"  # a name: a set in scenes/
@@ -313,7 +315,7 @@ def test_run_json_of_older_runs_still_matches_and_reads_back(tmp_path):
 
 
 def test_the_docs_name_every_field_and_their_example_loads(tmp_path):
-    text = (REPO_ROOT / "docs" / "protocols.md").read_text()
+    text = (REPO / "docs" / "protocols.md").read_text()
     for section, cls in SECTIONS.items():
         for name in cls.__dataclass_fields__:
             assert f"| `{name}` |" in text, f"docs/protocols.md: [{section}] {name} is not described"

@@ -16,7 +16,7 @@ import pytest
 
 from graspsim.config import AttemptConfig, SceneConfig
 from graspsim.errors import SpecError
-from graspsim.paths import REPO_ROOT
+from graspsim.paths import PROTOCOLS_DIR
 from graspsim.protocol import Rig
 from graspsim.protocol.protocol_file import load_protocol
 from graspsim.scene.layout import DROP_Z_M, TOUCH_GAP_MAX_M, polygon_gap, sample_clutter
@@ -27,7 +27,7 @@ from graspsim.world import DESK_TOP_Z
 BOX_PILES = AttemptConfig(
     scene=SceneConfig(objects="primitives", layout="clutter", target_rule="class:box", clutter_count=4, clutter_max=6)
 )
-DRGNET = REPO_ROOT / "experiments/protocols/drgnet-target-class.toml"
+DRGNET = PROTOCOLS_DIR / "drgnet-target-class.toml"
 PILES = [(seed, index) for seed in (0, 1) for index in range(8)]  # 16 piles
 # measured with the layout as written: piles of PILES whose closest two of the class settle under 1 mm apart
 # (bottles: 16 of 16 with class_touching, 0 of 16 without; boxes: 16 of 16 with it)

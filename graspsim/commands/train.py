@@ -147,7 +147,10 @@ def add(sub: Any) -> None:
     p.add_argument("--resume", action="store_true", help="go on from RUN_DIR/last.pt (same policy and dataset)")
     p.add_argument("--save-every-s", type=_positive_float, default=180.0, metavar="S", help="seconds between saves")
     p.add_argument(
-        "--checkpoint", default=None, metavar="PATH", help="also write the shippable checkpoint here (assets/weights/)"
+        "--checkpoint",
+        default=None,
+        metavar="PATH",
+        help="also write the shippable checkpoint here (graspsim/assets/weights/)",
     )
     p.add_argument("--threads", type=_positive_int, default=None, metavar="T", help="torch threads; default: all cores")
     p.add_argument("--device", default="cpu", help="torch device: cpu, or cuda where there is one")

@@ -30,7 +30,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from graspsim.config import AttemptConfig, ExecutionConfig, SceneConfig, ScoringConfig, SensorConfig, validate_scene
 from graspsim.errors import SpecError, validation_spec_error
-from graspsim.paths import REPO_ROOT
+from graspsim.paths import PROTOCOLS_DIR, shipped_path
 from graspsim.registry import Paper
 from graspsim.scene.lights import LIGHT_LEVELS
 from graspsim.sensors.perturb import parse_perturbation
@@ -238,12 +238,6 @@ def _canonical(value: Any) -> Any:
     return json.loads(json.dumps(value))
 
 
-def _shown_path(path: Path) -> str:
-    """The file as run.json records it: relative to the repository where it lies inside it, else absolute."""
-    resolved = path.resolve()
-    return str(resolved.relative_to(REPO_ROOT)) if resolved.is_relative_to(REPO_ROOT) else str(resolved)
-
-
 # ---- the protocol ---------------------------------------------------------------------------------------------------
 
 
@@ -338,7 +332,7 @@ class Protocol:
         resolved = self.resolved()
         return {
             "name": resolved.pop("name"),
-            "file": None if self.path is None else _shown_path(self.path),
+            "file": None if self.path is None else shipped_path(self.path),
             "sha256": self.sha256,
             "overrides": _canonical(dict(self.overrides)),
             **resolved,
@@ -429,12 +423,30 @@ def _positive_int(value: Any) -> str | None:
 # ---- loading ---------------------------------------------------------------------------------------------------------
 
 
+def shipped_protocols() -> list[str]:
+    """The names of the protocol files graspsim ships (`--protocol NAME`)."""
+    return [path.stem for path in protocol_files()]
+
+
+def resolve_protocol_path(path: str | Path) -> Path:
+    """A protocol given as a path is that file; a bare name that is no file here (`ci-gate`, `bcmfn-ec66`) is the
+    shipped protocol of that name, so the papers' experiments run from any directory and from an installed
+    package."""
+    path = Path(path)
+    if path.exists() or len(path.parts) != 1:
+        return path
+    shipped = PROTOCOLS_DIR / (path.name if path.suffix == ".toml" else f"{path.name}.toml")
+    return shipped if shipped.exists() else path
+
+
 def _read(path: Path) -> dict[str, Any]:
     source = str(path)
     try:
         text = path.read_text()
     except FileNotFoundError:
-        raise ProtocolFileError(source, "<file>", source, "no such protocol file") from None
+        shipped = ", ".join(shipped_protocols())
+        reason = f"no such protocol file (and no shipped protocol of that name; shipped: {shipped})"
+        raise ProtocolFileError(source, "<file>", source, reason) from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ProtocolFileError(source, "<file>", source, f"cannot be read: {exc}") from None
     try:
@@ -444,7 +456,7 @@ def _read(path: Path) -> dict[str, Any]:
 
 
 def _objects_beside(scene: dict[str, Any], folder: Path) -> dict[str, Any]:
-    """An object set given as a path is read relative to the protocol's folder (a name: a set in scenes/)."""
+    """An object set given as a path is read relative to the protocol's folder (a name: a shipped set)."""
     objects = scene.get("objects")
     if isinstance(objects, str) and objects.endswith(".toml") and not Path(objects).is_absolute():
         return {**scene, "objects": str((folder / objects).resolve())}
@@ -455,7 +467,7 @@ def load_protocol(path: str | Path, flag: str | None = None) -> Protocol:
     """Read, validate and resolve a protocol file; every mistake is a SpecError naming the file, the dotted
     field and the value (ProtocolFileError where the file itself is missing or unreadable: with `flag`, the
     command line's flag that gave the path, "--protocol", is named instead)."""
-    path = Path(path)
+    path = resolve_protocol_path(path)
     source = str(path)
     try:
         raw = _read(path)
@@ -494,8 +506,8 @@ def load_protocol(path: str | Path, flag: str | None = None) -> Protocol:
     )
 
 
-def protocol_files(folder: str | Path = REPO_ROOT / "experiments" / "protocols") -> list[Path]:
-    """The protocol files of a folder (default: the papers' experiments), sorted."""
+def protocol_files(folder: str | Path = PROTOCOLS_DIR) -> list[Path]:
+    """The protocol files of a folder (default: the shipped ones, the papers' experiments and the CI gate), sorted."""
     return sorted(Path(folder).glob("*.toml"))
 
 
@@ -508,4 +520,6 @@ __all__ = [
     "ProtocolFileError",
     "load_protocol",
     "protocol_files",
+    "resolve_protocol_path",
+    "shipped_protocols",
 ]

@@ -1,4 +1,4 @@
-"""The Elite EC66-like arm (assets/robots/ec66/ec66.xml) with the parallel gripper on its flange."""
+"""The Elite EC66-like arm (graspsim/assets/robots/ec66/ec66.xml) with the parallel gripper on its flange."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The parallel-jaw gripper (assets/grippers/parallel/gripper.xml), loaded for attachment to an arm."""
+"""The parallel-jaw gripper (graspsim/assets/grippers/parallel/gripper.xml), loaded for attachment to an arm."""
 
 from __future__ import annotations
 

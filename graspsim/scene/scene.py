@@ -96,7 +96,7 @@ class Scene:
         self.lights = LightRig(self.model, compiled_name(FLASHLIGHT_NAME, self.robot, self.mount))
         self.light = Light(config.scene.light, config.scene.light_scale)
         self.lights.apply(self.light)
-        # every layout runs MuJoCo's full implicit integrator (assets/scenes/tabletop.xml says why)
+        # every layout runs MuJoCo's full implicit integrator (graspsim/assets/scenes/tabletop.xml says why)
         self.handles = RobotHandles.find(self.model, self.robot)
         self.home_qpos = np.array(self.robot.home_qpos)
         self._index_model()
@@ -249,8 +249,8 @@ class Scene:
     def at_rest(self) -> bool:
         """Every object in play asleep: nothing on the desk moves.
 
-        MuJoCo's sleeping (assets/scenes/tabletop.xml): an object whose velocity stays under sleep_tolerance for
-        mjMINAWAKE steps is skipped by every stage of a step until something awake touches it.  A parked object
+        MuJoCo's sleeping (graspsim/assets/scenes/tabletop.xml): an object whose velocity stays under sleep_tolerance
+        for mjMINAWAKE steps is skipped by every stage of a step until something awake touches it.  A parked object
         floats still, so it sleeps ten steps after every placement and nothing wakes it again."""
         return bool(np.all(self.data.tree_asleep[self._obj_tree[self.active]] >= 0))
 

@@ -1,6 +1,6 @@
-"""The tabletop scene: the desk of assets/scenes/tabletop.xml, the robot on it, the RGB-D camera, the objects.
+"""The tabletop scene: the desk of graspsim/assets/scenes/tabletop.xml, the robot on it, the RGB-D camera, the objects.
 
-assets/scenes/tabletop.xml holds the floor, the desk (top and legs), the room lights, the side camera and the
+graspsim/assets/scenes/tabletop.xml holds the floor, the desk (top and legs), the room lights, the side camera and the
 physics options, with menagerie-style `visual` (group 2) and `collision` (group 3) geom classes.  Its sizes
 and places come from graspsim.world, written into the loaded elements here, so each number lives in one
 place.  The desk is 1.2 x 1.05 m, so every fixed camera preset sees desk in its whole frame; the robot is
@@ -47,7 +47,7 @@ from graspsim.world import (
 
 CAMERA_NAME = "rgbd"
 FLASHLIGHT_NAME = "flashlight"
-# names in assets/scenes/tabletop.xml that Scene looks up
+# names in graspsim/assets/scenes/tabletop.xml that Scene looks up
 DESK_COLLISION_GEOM = "desk_top"
 DESK_VISUAL_GEOM = "desk_top_visual"
 DESK_MATERIAL = "desk_mat"
@@ -69,7 +69,7 @@ def _look_at_xyaxes(eye: tuple[float, ...], target: tuple[float, ...]) -> list[f
 
 
 def load_tabletop(offscreen: tuple[int, int]) -> mjcf.RootElement:
-    """assets/scenes/tabletop.xml with graspsim.world's sizes and places written into its elements."""
+    """graspsim/assets/scenes/tabletop.xml with graspsim.world's sizes and places written into its elements."""
     root = mjcf.from_path(str(TABLETOP_XML))
     root.visual.get_children("global").offwidth = offscreen[0]
     root.visual.get_children("global").offheight = offscreen[1]

@@ -72,7 +72,7 @@ class TrainSettings:
     seed: int = 0
     threads: int | None = None
     save_every_s: float = 180.0
-    checkpoint: Path | None = None  # a second place for the shippable checkpoint (assets/weights/NAME.pt)
+    checkpoint: Path | None = None  # a second place for the shippable checkpoint (graspsim/assets/weights/NAME.pt)
     val_scenes: int = 16
     half: bool | None = None  # True: ship float16; None: the first codec whose file fits SHIP_LIMIT_BYTES
     cache_gb: float = 4.0

@@ -1,7 +1,7 @@
 """Building the built-in networks (policies.registry.ARCHITECTURES): the module, its adapter, its checkpoint.
 
 A network policy without trained weights would only emit noise, so a built-in network refuses to run until
-its checkpoint exists (assets/weights/NAME.pt, where trained checkpoints will be shipped, or --policy-arg
+its checkpoint exists (graspsim/assets/weights/NAME.pt, where trained checkpoints will be shipped, or --policy-arg
 checkpoint=PATH).  Checkpoints are torch.save({"arch", "input", "size", "state_dict"}) files; a target-class
 network (drgnet) adds "segmenter_state_dict" and "classes", and a grid network may add "adapter_args".  A
 checkpoint of another architecture or input kind than its policy's row is refused, since the row says what

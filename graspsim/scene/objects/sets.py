@@ -16,7 +16,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from graspsim.errors import SpecError, validation_spec_error
-from graspsim.paths import SCENES_DIR
+from graspsim.paths import OBJECT_SETS_DIR
 from graspsim.scene.objects.families import get_family
 from graspsim.scene.objects.spec import Contents, ObjectSpec, finish_geometry
 
@@ -56,11 +56,11 @@ class ObjectSetFile(BaseModel):
 
 
 def set_path(name: str) -> Path:
-    return SCENES_DIR / f"{name}.toml"
+    return OBJECT_SETS_DIR / f"{name}.toml"
 
 
 def available_sets() -> list[str]:
-    return sorted(p.stem for p in SCENES_DIR.glob("*.toml"))
+    return sorted(p.stem for p in OBJECT_SETS_DIR.glob("*.toml"))
 
 
 def _range(
@@ -80,7 +80,7 @@ _CACHE: dict[tuple[str, float], tuple[ObjectSpec, ...]] = {}
 
 
 def load_object_set(name_or_path: str) -> tuple[ObjectSpec, ...]:
-    """Load, validate and build an object set by name (scenes/NAME.toml) or path.
+    """Load, validate and build an object set by name (graspsim/assets/object_sets/NAME.toml) or path.
 
     Errors name the file, the field and the value; CoACD runs here for meshes not yet in the cache.
     """
