@@ -127,7 +127,7 @@ def cmd_check(args: argparse.Namespace) -> int:
             f"{data['protocol']['sha256']}"
         )
         return EXIT_PASS
-    result = check.decide(loaded, request, records, args.min_rate, args.alpha)
+    result = check.decide(loaded, request, records, args.min_rate, args.alpha, here=summary.get("machine"))
     print(json.dumps(result.to_json(), indent=1) if args.json else result.explanation())
     return result.exit_code
 

@@ -4,7 +4,8 @@ of it, and decide whether the policy still grasps as well as a committed baselin
 A baseline (JSON, written by `update_baseline`) holds a run's rates, every attempt's outcome (index, seed,
 success, category, object, and a hash of the whole outcome), the protocol's sha256 and resolved form, the run's
 identity (so `graspsim replay` can re-run any attempt without the protocol file), the policy spec, and the
-machine it was made on (graspsim, MuJoCo, torch and numpy versions, Python, the platform, the CPU's flags).
+machine its attempts were made on (graspsim.provenance: the versions of the libraries that can change an outcome,
+Python, the platform, the CPU's flags).
 
 The decision, and why these tests:
 
@@ -22,12 +23,11 @@ The decision, and why these tests:
 from __future__ import annotations
 
 import contextlib
+import copy
 import dataclasses
 import datetime
 import hashlib
-import importlib.metadata
 import json
-import platform
 import shlex
 import tempfile
 from collections.abc import Callable, Iterator
@@ -36,12 +36,14 @@ from typing import Any
 
 from graspsim.errors import SpecError
 from graspsim.policy import PolicyRef
+from graspsim.provenance import machine, machine_differences
 from graspsim.report.summary import _rate
 
 BASELINE_FORMAT = "graspsim-baseline/1"
 DEFAULT_ALPHA = 0.05
 PAIRED_TEST = "one-sided exact McNemar test (binomial test of the discordant attempts at p = 1/2)"
 UNPAIRED_TEST = "one-sided exact binomial test against the baseline's rate"
+MACHINE_CAVEAT = "(outcomes may flip across machines: a flip may be the machine's, not the policy's)"
 _SHOWN_FLIPS = 20  # flipped attempts listed in the explanation; the rest are counted
 Record = dict[str, Any]
 
@@ -66,50 +68,6 @@ def attempt_row(record: Record) -> dict[str, Any]:
         "object": str((record.get("scenario") or {}).get("target", "?")),
         "outcome_sha256": outcome_sha256(outcome),
     }
-
-
-def _version(package: str) -> str | None:
-    try:
-        return importlib.metadata.version(package)
-    except importlib.metadata.PackageNotFoundError:
-        return None
-
-
-def _cpu() -> dict[str, Any]:
-    """The CPU's model name and flags from /proc/cpuinfo (Linux); where the file is missing, platform's words."""
-    fields: dict[str, str] = {}
-    with contextlib.suppress(OSError):
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            key, _, value = line.partition(":")
-            fields.setdefault(key.strip(), value.strip())
-    flags = sorted(fields["flags"].split()) if "flags" in fields else None
-    return {"model": fields.get("model name") or platform.processor() or None, "flags": flags}
-
-
-def machine() -> dict[str, Any]:
-    """What a baseline records about where it was made: what can change a simulated outcome across machines."""
-    return {
-        "versions": {name: _version(name) for name in ("graspsim", "mujoco", "torch", "numpy")},
-        "python": platform.python_version(),
-        "platform": platform.platform(),
-        "cpu": _cpu(),
-    }
-
-
-def machine_differences(made: dict[str, Any], here: dict[str, Any]) -> list[str]:
-    """What differs between the baseline's machine and this one, in a few words each (versions, CPU flags)."""
-    notes = []
-    for name, version in (made.get("versions") or {}).items():
-        now = here["versions"].get(name)
-        if version != now:
-            notes.append(f"{name} {version} in the baseline, {now} here")
-    if made.get("python") != here["python"]:
-        notes.append(f"Python {made.get('python')} in the baseline, {here['python']} here")
-    flags_made, flags_here = (made.get("cpu") or {}).get("flags"), here["cpu"]["flags"]
-    if flags_made is not None and flags_here is not None and flags_made != flags_here:
-        missing, extra = sorted(set(flags_made) - set(flags_here)), sorted(set(flags_here) - set(flags_made))
-        notes.append(f"CPU flags differ (not here: {' '.join(missing[:6]) or '-'}; new: {' '.join(extra[:6]) or '-'})")
-    return notes
 
 
 # ---- baselines: read and written ------------------------------------------------------------------------------------
@@ -188,7 +146,7 @@ def baseline_json(request: Any, summary: dict[str, Any], records: list[Record], 
         "ci95": summary["ci95"],
         "outcomes": summary["outcomes"],
         "per_object": summary["per_object"],
-        "machine": machine(),
+        "machine": copy.deepcopy(summary.get("machine")) or machine(),  # who made the attempts: a reused run's starter
         "attempts": [attempt_row(record) for record in records],
         "run": request.identity_json(),  # everything `graspsim replay` needs: config, policy, seed, protocol
     }
@@ -381,7 +339,9 @@ def decide(
     alpha: float = DEFAULT_ALPHA,
     here: dict[str, Any] | None = None,
 ) -> CheckResult:
-    """The verdict on a candidate run's records against a baseline (see the module's docstring)."""
+    """The verdict on a candidate run's records against a baseline (see the module's docstring).  `here`: the
+    machine the candidate's attempts were made on (its summary's `machine`; default this one), whose differences
+    from the baseline's are one note."""
     protocol = request.protocol if isinstance(request.protocol, dict) else {}
     indices, unpaired_reason = _paired_indices(baseline, protocol, records)
     paired, rows = bool(indices), baseline.rows
@@ -409,7 +369,9 @@ def decide(
     p = _p_one_sided(paired, len(only_base), only_cand, successes, len(records), base_rate["rate"] or 0.0)
     reasons = _reasons(candidate, min_rate, p, alpha)
     notes = [f"not paired: {unpaired_reason}"] if unpaired_reason else []
-    notes += [f"machine: {note}" for note in machine_differences(baseline.data["machine"], here or machine())]
+    differences = machine_differences(baseline.data["machine"], here or machine(), now="in the candidate")
+    if differences:
+        notes.append(f"machine: {'; '.join(differences)} {MACHINE_CAVEAT}")
     return CheckResult(
         passed=not reasons,
         reasons=tuple(reasons),
@@ -521,8 +483,8 @@ def run_check(
     """Run (or reuse `out`) and decide against the baseline file; the baseline is read before anything runs."""
     loaded = load_baseline(baseline)
     request = check_request(protocol, policy, attempts)
-    _, records = run_candidate(request, out, workers, on_record, on_start)
-    return decide(loaded, request, records, min_rate, alpha)
+    summary, records = run_candidate(request, out, workers, on_record, on_start)
+    return decide(loaded, request, records, min_rate, alpha, here=summary.get("machine"))
 
 
 def update_command(request: Any, path: Path) -> str:

@@ -5,6 +5,8 @@ being written; on resume that torn line is dropped and its attempt redone.  run.
 identity: a directory holding a different run is refused rather than mixed, naming the fields that differ.
 A run may grow: the same run with more attempts keeps the finished ones and runs the rest (attempt i depends
 only on (seed, i)); fewer attempts than run.json's are refused, since the summary would silently drop some.
+Beside the identity run.json records where the attempts were made (PROVENANCE_KEYS: the machine that started
+the run, and any other that resumed it); that is never compared, so a run resumes on another machine.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from graspsim.errors import GraspsimError, SpecError
+from graspsim.provenance import machine_differences
 
 ATTEMPTS_FILE = "attempts.jsonl"
 SUMMARY_FILE = "summary.json"
@@ -23,6 +26,9 @@ RUN_FILE = "run.json"
 
 Record = dict[str, Any]
 GROWABLE_KEYS: tuple[str, ...] = ("attempts",)  # RunRequest's: the identity keys a resumed run may change
+# run.json's keys beside the identity: the machine (graspsim.provenance.machine) that started the run, and the
+# others that resumed it; what made the outcomes, not what the run is, so never compared on resume
+PROVENANCE_KEYS: tuple[str, ...] = ("machine", "resumed_on")
 _SHOWN_DIFFERENCES = 3
 _ABSENT = "<absent>"
 
@@ -69,6 +75,11 @@ def _comparable(identity: dict[str, Any]) -> dict[str, Any]:
     return {key: value for key, value in identity.items() if key not in GROWABLE_KEYS}
 
 
+def identity_of(run_file: dict[str, Any]) -> dict[str, Any]:
+    """run.json's contents less PROVENANCE_KEYS: what the run is."""
+    return {key: value for key, value in run_file.items() if key not in PROVENANCE_KEYS}
+
+
 def read_journal(path: str | Path) -> dict[int, Record]:
     """Finished attempts by index; a torn line (a run killed mid-write) is skipped, so it is redone."""
     path = Path(path)
@@ -110,8 +121,9 @@ class RunDirectory:
     def claim(self, identity: dict[str, Any]) -> int:
         """Create the directory for this run, or accept it if it holds this same run (with as many attempts or
         fewer); refuse another's.  run.json then records this request.  Returns the attempts run.json held (0 for
-        a new directory)."""
-        previous = self.read_identity() if self.run_file.exists() else None
+        a new directory).  The provenance run.json held is kept (record_machine writes it)."""
+        held = self.read_run_file() if self.run_file.exists() else None
+        previous = None if held is None else identity_of(held)
         if previous is not None:
             differences = identity_differences(_comparable(previous), _comparable(identity))
             if differences:
@@ -126,11 +138,39 @@ class RunDirectory:
                     "(--attempts), or use another --out",
                 )
         self.path.mkdir(parents=True, exist_ok=True)
-        self.run_file.write_text(json.dumps(identity, indent=2))
+        kept = {key: held[key] for key in PROVENANCE_KEYS if key in held} if held is not None else {}
+        self._write_run_file({**identity, **kept})
         return 0 if previous is None else int(previous.get("attempts", 0))
 
+    def _write_run_file(self, data: dict[str, Any]) -> None:
+        self.run_file.write_text(json.dumps(data, indent=2))
+
+    def record_machine(self, machine: dict[str, Any], kept: bool, pending: bool) -> dict[str, Any] | None:
+        """Record in run.json who makes this run's attempts, after claim(): where none is finished (`kept`
+        false), this machine takes the run as its own; else the machine that started it stays, and one that
+        differs from it and runs attempts now (`pending`) is added to `resumed_on` (once).  Returns the machine
+        that started the run where it differs from this one and attempts run now (a resume's note), else None;
+        an older run.json without a machine says nothing."""
+        held = self.read_run_file()
+        started = held.get("machine") if isinstance(held.get("machine"), dict) else None
+        if not kept:
+            if started != machine or "resumed_on" in held:
+                held.pop("resumed_on", None)
+                self._write_run_file({**held, "machine": machine})
+            return None
+        if started is None or not pending or not machine_differences(started, machine):
+            return None
+        resumed = [other for other in held.get("resumed_on") or [] if isinstance(other, dict)]
+        if all(machine_differences(other, machine) for other in resumed):
+            self._write_run_file({**held, "resumed_on": [*resumed, machine]})
+        return started
+
     def read_identity(self) -> dict[str, Any]:
-        """run.json, or a SpecError saying this is not a run directory."""
+        """run.json's identity (PROVENANCE_KEYS left out), or a SpecError saying this is not a run directory."""
+        return identity_of(self.read_run_file())
+
+    def read_run_file(self) -> dict[str, Any]:
+        """run.json whole (identity and provenance), or a SpecError saying this is not a run directory."""
         try:
             identity = json.loads(self.run_file.read_text())
         except FileNotFoundError:
@@ -166,12 +206,14 @@ class RunDirectory:
 __all__ = [
     "ATTEMPTS_FILE",
     "GROWABLE_KEYS",
+    "PROVENANCE_KEYS",
     "RUN_FILE",
     "SUMMARY_FILE",
     "DifferentRunError",
     "RunDirectory",
     "flatten",
     "identity_differences",
+    "identity_of",
     "read_journal",
     "rewrite_journal",
 ]

@@ -9,12 +9,14 @@ number of workers or their order.
 
 from __future__ import annotations
 
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from graspsim import config as config_module
+from graspsim import provenance
 from graspsim.policy import load_policy
 from graspsim.protocol.backends import Backend, default_backend
 from graspsim.protocol.journal import ATTEMPTS_FILE, RUN_FILE, SUMMARY_FILE, RunDirectory, read_journal
@@ -56,7 +58,9 @@ def run_protocol(
     this request's count); one holding more, or another run, is refused before anything is written
     (SpecError, DifferentRunError naming the fields that differ).
     on_start is called once the request and the run directory have been accepted, before any record.
-    backend: where the attempts run (default: in-process for one worker, a process pool for more)."""
+    backend: where the attempts run (default: in-process for one worker, a process pool for more).
+    run.json and summary.json record the machine that started the run (graspsim.provenance); a resume under
+    another machine's versions or CPU flags prints one note on stderr (resume_note)."""
     backend = backend or default_backend(workers)
     start, stop_unused = getattr(backend, "start", None), getattr(backend, "stop_unused", None)
     try:  # a pool's workers start up while this process probes the policy
@@ -66,6 +70,7 @@ def run_protocol(
         run_dir.claim(identity)
         done = run_dir.finished(request.attempts)
         pending = [i for i in range(request.attempts) if i not in done]
+        _note_machine(run_dir, bool(done), bool(pending))
         if on_start:
             on_start()
         for rec in done.values():
@@ -82,9 +87,20 @@ def run_protocol(
         if stop_unused is not None:  # workers start() spawned that map() never took (a refused request, no work)
             stop_unused()
     records = [done[i] for i in sorted(done)]
-    summary = summarise(records, identity, wall_s=time.perf_counter() - started)
+    summary = summarise(records, run_dir.read_run_file(), wall_s=time.perf_counter() - started)
     run_dir.write_summary(summary)
     return summary
+
+
+def _note_machine(run_dir: RunDirectory, kept: bool, pending: bool) -> None:
+    """Record this machine in run.json; where a run started under other versions or CPU flags resumes here, say
+    so in one line on stderr (always, as the run directory is: --quiet silences progress, not what qualifies the
+    numbers), since the attempts run now may end otherwise than an uninterrupted run's."""
+    here = provenance.machine()
+    started = run_dir.record_machine(here, kept, pending)
+    if started is not None:
+        differences = provenance.machine_differences(started, here, there="there", now="here")
+        print(provenance.resume_note(run_dir.path, differences), file=sys.stderr, flush=True)
 
 
 __all__ = [

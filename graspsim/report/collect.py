@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from graspsim.errors import SpecError
-from graspsim.protocol.journal import ATTEMPTS_FILE, RUN_FILE, SUMMARY_FILE, RunDirectory, read_journal
+from graspsim.protocol.journal import ATTEMPTS_FILE, RUN_FILE, SUMMARY_FILE, RunDirectory, identity_of, read_journal
 from graspsim.report.summary import _rate, config_differences, summarise
 
 LEVEL_ORDER = ("normal", "A", "B", "C", "D")  # the order every table and plot puts light levels in
@@ -32,6 +32,7 @@ class Run:
     summary: dict[str, Any]
     paper_result: Any = None  # the protocol's `paper_result` where the run names one
     group: str = ""  # what tells this run's series from another's of the same policy (load_runs sets it)
+    machine: dict[str, Any] | None = None  # run.json's machine (graspsim.provenance), None in older runs
 
     @property
     def scene(self) -> dict[str, Any]:
@@ -123,14 +124,17 @@ def _paper_result(identity: dict[str, Any], summary_file: Path) -> Any:
 def load_run(path: str | Path) -> Run:
     """A run directory's identity and finished attempts (index < run.json's attempts), summarised."""
     run_dir = RunDirectory(path)
-    identity = run_dir.read_identity()
+    held = run_dir.read_run_file()
+    identity = identity_of(held)
     if not isinstance(identity.get("config"), dict):
         raise SpecError(str(run_dir.run_file), "config", None, "missing: not a graspsim run.json")
     wanted = int(identity.get("attempts", 0))
     journal = read_journal(run_dir.journal)
     records = [journal[i] for i in sorted(journal) if i < wanted]
-    summary = summarise(records, identity)
-    return Run(run_dir.path, identity, records, summary, _paper_result(identity, run_dir.path / SUMMARY_FILE))
+    summary = summarise(records, held)  # as the runner summarises: run.json whole, its machine included
+    paper_result = _paper_result(identity, run_dir.path / SUMMARY_FILE)
+    machine = held.get("machine") if isinstance(held.get("machine"), dict) else None
+    return Run(run_dir.path, identity, records, summary, paper_result, machine=machine)
 
 
 def load_runs(paths: list[str | Path], source: str = "DIR") -> list[Run]:

@@ -14,6 +14,7 @@ from typing import Any
 
 from graspsim.errors import SpecError
 from graspsim.protocol.journal import flatten
+from graspsim.provenance import machine_differences
 from graspsim.report.collect import CELL_FIELDS, Run
 from graspsim.report.stats import (
     MCNEMAR_METHOD,
@@ -33,6 +34,7 @@ VARYING_SECTIONS = ("execution.", "scoring.")
 # scenario keys that follow the varying config, so they may differ between paired attempts
 VARYING_SCENARIO = CELL_FIELDS
 _SHOWN = 4
+MACHINE_CAVEAT = "(outcomes may flip across machines: a flip may be the machine's, not what B changes)"
 
 
 def _differences(a: dict[str, Any], b: dict[str, Any]) -> list[tuple[str, Any, Any]]:
@@ -142,7 +144,16 @@ def compare_runs(run_a: Run, run_b: Run) -> dict[str, Any]:
         "mcnemar_method": MCNEMAR_METHOD,
         "flips": [_flip_json(f, run_a, run_b) for f in flips],
         "failures_changed_category": changed,
+        "machine_differences": machines_differ(run_a, run_b),
     }
+
+
+def machines_differ(run_a: Run, run_b: Run) -> list[str]:
+    """How the machines that started the two runs differ (versions, CPU flags); none where either run is older
+    than the record (graspsim.provenance)."""
+    if run_a.machine is None or run_b.machine is None:
+        return []
+    return machine_differences(run_a.machine, run_b.machine, there="in A", now="in B")
 
 
 def _category(record: dict[str, Any]) -> str:
@@ -188,6 +199,12 @@ def _shown(value: Any) -> str:
     return "(none)" if value is None else repr(value)
 
 
+def _machine_line(result: dict[str, Any]) -> list[str]:
+    """The one line on the two runs' machines, where they differ (older --json output has no such key)."""
+    differences = result.get("machine_differences") or []
+    return [f"machine: {'; '.join(differences)} {MACHINE_CAVEAT}"] if differences else []
+
+
 def format_comparison(result: dict[str, Any]) -> str:
     """The text `graspsim compare` prints: both rates, the table, the difference, the test, the flips."""
     table, diff, test = result["table"], result["difference"], result["mcnemar"]
@@ -199,6 +216,7 @@ def format_comparison(result: dict[str, Any]) -> str:
         f"paired on {result['paired_attempts']} attempts (seed {result['seed']}, indices "
         f"{result['indices'][0]}-{result['indices'][1]} finished in both); B differs from A in: "
         + (varied_text or "nothing"),
+        *_machine_line(result),
         "",
         f"{'':<12}{'B success':>11}{'B failure':>11}",
         f"{'A success':<12}{table['both']:>11}{table['only_a']:>11}",
@@ -222,4 +240,4 @@ def format_comparison(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["VARYING_CONFIG", "Flip", "check_paired", "compare_runs", "format_comparison", "varied"]
+__all__ = ["VARYING_CONFIG", "Flip", "check_paired", "compare_runs", "format_comparison", "machines_differ", "varied"]

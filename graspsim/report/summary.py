@@ -72,7 +72,8 @@ def policy_failures(summary: dict[str, Any]) -> int:
 
 
 def summarise(records: list[dict[str, Any]], identity: dict[str, Any], wall_s: float = 0.0) -> dict[str, Any]:
-    """The summary.json of a run: identity is RunRequest.identity() (protocol, policy, seed, attempts, config)."""
+    """The summary.json of a run: identity is what run.json holds (RunRequest.identity(): protocol, policy, seed,
+    attempts, config; and the machine that started the run, and any that resumed it, where recorded)."""
     n = len(records)
     successes = sum(int(r["outcome"]["success"]) for r in records)
     outcomes = Counter(r["outcome"]["category"] for r in records)
@@ -90,6 +91,8 @@ def summarise(records: list[dict[str, Any]], identity: dict[str, Any], wall_s: f
         "protocol": identity["protocol"],
         "policy": identity["policy"]["spec"],
         "graspsim_version": graspsim.__version__,
+        "machine": copy.deepcopy(identity.get("machine")),  # the versions and CPU that made the outcomes
+        **({"resumed_on": copy.deepcopy(identity["resumed_on"])} if identity.get("resumed_on") else {}),
         "config": copy.deepcopy(identity),
         "attempts": n,
         "successes": successes,
