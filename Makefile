@@ -1,22 +1,25 @@
 # `make run`: set up .venv if missing, install, run the default 200-attempt protocol (the shipped GG-CNN on
 # household30) and print its table.
 # `make test`: same set-up, then ruff and the test suite.
+# Both install the versions graspsim's figures were made with (constraints.txt); the command lands in .venv/bin/.
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 
-.PHONY: run test install clean
+CONSTRAINTS := constraints.txt
+
+.PHONY: run test install constraints clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 
 # torch first, pinned to the CPU build that this platform ships, so pip never pulls a CUDA build
-$(STAMP): $(BIN)/python pyproject.toml
+$(STAMP): $(BIN)/python pyproject.toml $(CONSTRAINTS)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet torch==2.13.0
-	$(BIN)/pip install --quiet -e ".[dev]"
+	$(BIN)/pip install --quiet -c $(CONSTRAINTS) torch==2.13.0
+	$(BIN)/pip install --quiet -c $(CONSTRAINTS) -e ".[dev]"
 	touch $(STAMP)
 
 install: $(STAMP)
@@ -27,6 +30,11 @@ run: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check graspsim policies tests experiments
 	$(BIN)/python -m pytest -q
+
+# after an upgrade meant to move the numbers: write the installed versions as the new constraints
+constraints: $(STAMP)
+	@{ sed -n '/^#/p' $(CONSTRAINTS); $(BIN)/pip freeze --all --exclude-editable | grep -v -E '^(pip|graspsim)=='; } > $(CONSTRAINTS).new
+	mv $(CONSTRAINTS).new $(CONSTRAINTS)
 
 clean:
 	rm -rf runs .pytest_cache .ruff_cache
