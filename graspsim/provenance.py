@@ -31,6 +31,9 @@ OUTCOME_PACKAGES = (
     "scipy",
 )
 _SHOWN_FLAGS = 6
+# the CPU flags that choose arithmetic: vector widths and fused multiply-add pick torch's, numpy's, OpenBLAS's and
+# libm's kernels; the rest (virtualisation, security, cache hints) change no result
+ARITHMETIC_FLAG_PREFIXES = ("sse", "ssse", "avx", "fma", "f16c", "amx", "bmi", "adx", "vaes", "vpclmul", "gfni")
 
 
 def _version(package: str) -> str | None:
@@ -81,7 +84,8 @@ def machine_differences(
     """What differs between two machine records, a few words each ("mujoco 3.3.0 in the baseline, 3.3.5 here";
     `there` and `now` name the two sides).  Only what both records hold is compared, so an older record with
     fewer packages (or none of Python or the flags) differs in nothing it lacks; the platform string (a kernel
-    update) and the CPU's model name (flags are what change arithmetic) are not differences."""
+    update) is not one; of the CPU's flags only ARITHMETIC_FLAG_PREFIXES count, and the model name counts where
+    those agree (OpenBLAS picks its kernels by the model: Zen and Skylake take different ones)."""
     notes = []
     versions_made, versions_here = made.get("versions") or {}, here.get("versions") or {}
     for name, version in versions_made.items():
@@ -90,10 +94,19 @@ def machine_differences(
     if made.get("python") and here.get("python") and made["python"] != here["python"]:
         notes.append(f"Python {made['python']} {there}, {here['python']} {now}")
     flags_made, flags_here = (made.get("cpu") or {}).get("flags"), (here.get("cpu") or {}).get("flags")
-    if flags_made is not None and flags_here is not None and set(flags_made) != set(flags_here):
-        only_there, only_here = sorted(set(flags_made) - set(flags_here)), sorted(set(flags_here) - set(flags_made))
+    flags_made, flags_here = _arithmetic(flags_made), _arithmetic(flags_here)
+    if flags_made is not None and flags_here is not None and flags_made != flags_here:
+        only_there, only_here = sorted(flags_made - flags_here), sorted(flags_here - flags_made)
         notes.append(_flags_text(only_there, only_here, there, now))
+    else:
+        model_made, model_here = (made.get("cpu") or {}).get("model"), (here.get("cpu") or {}).get("model")
+        if model_made and model_here and model_made != model_here:
+            notes.append(f"CPU {model_made} {there}, {model_here} {now}")
     return notes
+
+
+def _arithmetic(flags: list[str] | None) -> set[str] | None:
+    return None if flags is None else {flag for flag in flags if flag.startswith(ARITHMETIC_FLAG_PREFIXES)}
 
 
 def resume_note(path: str | Path, differences: list[str]) -> str:

@@ -69,13 +69,26 @@ def test_machine_differences_name_versions_and_flags_and_tolerate_older_records(
     assert provenance.machine_differences(here, older) == []
     other = json.loads(json.dumps(here))
     other["versions"]["mujoco"], other["versions"]["coacd"] = "3.3.0", None
-    other["cpu"]["flags"] = ["made_up_flag", *(here["cpu"]["flags"] or [])]
+    other["cpu"]["flags"] = ["avx512_made_up", "hypervisor_made_up", *(here["cpu"]["flags"] or [])]
     other["platform"] += "-another-kernel"  # not a difference: the flags are what change arithmetic
     notes = provenance.machine_differences(other, here, "in A", "in B")
     assert notes[0] == f"mujoco 3.3.0 in A, {here['versions']['mujoco']} in B"
     assert notes[1] == f"coacd absent in A, {here['versions']['coacd']} in B"
-    if here["cpu"]["flags"] is not None:
-        assert notes[2] == "CPU flags made_up_flag in A only" and len(notes) == 3
+    if here["cpu"]["flags"] is not None:  # a flag that picks no kernel is no difference
+        assert notes[2] == "CPU flags avx512_made_up in A only" and len(notes) == 3
+
+
+def test_the_cpu_model_differs_only_where_the_arithmetic_flags_agree():
+    here = provenance.machine()
+    if here["cpu"]["model"] is None or here["cpu"]["flags"] is None:
+        pytest.skip("this platform names no CPU model or flags")
+    other = json.loads(json.dumps(here))
+    other["cpu"]["model"] = "Another Vendor's CPU"
+    assert provenance.machine_differences(other, here) == [
+        f"CPU Another Vendor's CPU in the baseline, {here['cpu']['model']} here"
+    ]
+    other["cpu"]["flags"] = [*(here["cpu"]["flags"] or []), "avx_made_up"]
+    assert provenance.machine_differences(other, here) == ["CPU flags avx_made_up in the baseline only"]
 
 
 def test_run_and_summary_json_record_the_machine_beside_the_identity(full_run):
