@@ -44,6 +44,10 @@ DEFAULT_ALPHA = 0.05
 PAIRED_TEST = "one-sided exact McNemar test (binomial test of the discordant attempts at p = 1/2)"
 UNPAIRED_TEST = "one-sided exact binomial test against the baseline's rate"
 MACHINE_CAVEAT = "(outcomes may flip across machines: a flip may be the machine's, not the policy's)"
+# the share of attempts that end in another category when only the floating-point path changes: at most 1 of 200
+# in every comparison measured (another CPU's kernels imitated for torch, numpy and OpenBLAS, libm, or all three;
+# the Xeon that made tests/baselines against an EPYC; MuJoCo 4.2.0 against 4.0.1): experiments/results/fp-paths
+CROSS_MACHINE_FLIP_RATE = 1 / 200
 _SHOWN_FLIPS = 20  # flipped attempts listed in the explanation; the rest are counted
 Record = dict[str, Any]
 
@@ -242,6 +246,7 @@ class CheckResult:
     flips: tuple[Flip, ...]
     notes: tuple[str, ...]  # what the reader should know (not paired and why, the machines differ)
     identical: int | None = None  # paired: attempts whose whole outcome equals the baseline's
+    same_category: int | None = None  # paired: attempts that ended in the baseline's category
     records: tuple[Record, ...] = dataclasses.field(default=(), repr=False, compare=False)
 
     @property
@@ -354,6 +359,7 @@ def decide(
         only_cand = sum(1 for i in indices if not base_ok[i] and by_index[i]["outcome"]["success"])
         base_rate = _rate(sum(base_ok.values()), len(indices))
         identical = sum(attempt_row(by_index[i])["outcome_sha256"] == rows[i].get("outcome_sha256") for i in indices)
+        same_category = sum(str(by_index[i]["outcome"]["category"]) == rows[i]["category"] for i in indices)
         flips = tuple(
             Flip(
                 i,
@@ -364,7 +370,7 @@ def decide(
             for i in only_base
         )
     else:
-        only_base, only_cand, identical, flips = [], 0, None, ()
+        only_base, only_cand, identical, same_category, flips = [], 0, None, None, ()
         base_rate = _rate(int(baseline.data["successes"]), len(rows))
     p = _p_one_sided(paired, len(only_base), only_cand, successes, len(records), base_rate["rate"] or 0.0)
     reasons = _reasons(candidate, min_rate, p, alpha)
@@ -372,6 +378,7 @@ def decide(
     differences = machine_differences(baseline.data["machine"], here or machine(), now="in the candidate")
     if differences:
         notes.append(f"machine: {'; '.join(differences)} {MACHINE_CAVEAT}")
+        notes.append(_expected_flips(len(indices) if paired else len(records)))
     return CheckResult(
         passed=not reasons,
         reasons=tuple(reasons),
@@ -386,7 +393,17 @@ def decide(
         flips=flips,
         notes=tuple(notes),
         identical=identical,
+        same_category=same_category,
         records=tuple(records),
+    )
+
+
+def _expected_flips(attempts: int) -> str:
+    """What another machine alone does to this many attempts, so a flip or two is read as the machine's."""
+    return (
+        f"the machine alone: up to 1 attempt in {round(1 / CROSS_MACHINE_FLIP_RATE)} ends in another category "
+        f"across CPUs and library builds (docs/ci.md), about {attempts * CROSS_MACHINE_FLIP_RATE:.1f} of these "
+        f"{attempts}"
     )
 
 
@@ -424,7 +441,10 @@ def _test_line(result: CheckResult) -> str:
     base, cand = result.discordant
     verdict = "significantly worse" if result.p_value < result.alpha else "not significantly worse"
     if result.paired:
-        same = f"; {result.identical} of {result.baseline['attempts']} outcomes bit-identical to the baseline's"
+        same = (
+            f"; {result.same_category} of {result.baseline['attempts']} in the baseline's category, "
+            f"{result.identical} of {result.baseline['attempts']} outcomes bit-identical to the baseline's"
+        )
         return (
             f"test: {result.test}: {base} attempts succeeded only in the baseline, {cand} only in the candidate; "
             f"p = {result.p_value:.3g} ({verdict} at alpha {result.alpha:g}){same}"
