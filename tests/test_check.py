@@ -2,18 +2,23 @@
 
 The shipped GG-CNN with its grasp centres moved 3 cm (tests/degraded_ggcnn.py) must fail the check against the
 committed gate baseline (tests/baselines/ci-gate-ggcnn.json), and the unchanged network must pass it, through
-the command, in this process and as a user runs it; a rerun repeats every outcome bit for bit; a baseline is
-never overwritten by another protocol's.  The decision's arithmetic is tested on hand-made records (no physics).
+the command, in this process and as a user runs it; a baseline is never overwritten by another protocol's.  The
+decision's arithmetic is tested on hand-made records (no physics).
 
-The two physical runs (the unchanged network on the gate's 40 attempts, the degraded one on its first 20) are made
-once, by the command, into a folder of the test session that tests/test_pytest_plugin.py and
-tests/test_physical_gate.py reuse (`check_runs`): a finished run there is re-decided, not re-run.
+The committed baseline was made on one machine; a few outcomes may flip on another CPU or under other library
+versions (docs/ci.md), so it is compared as `graspsim check` compares it (the paired test; the bit-identical count
+reported, not required), and exactness is demanded of it only where its recorded machine is this one
+(conftest's `made_here`).  The exact-repeat promise itself is tested on a baseline this module makes
+(`own_baseline`): a rerun repeats every outcome bit for bit, and `graspsim replay` repeats its attempt.
+
+The two physical runs against the committed baseline (the unchanged network on the gate's 40 attempts, the
+degraded one on its first 20) are made once in the session, by the command, into conftest's `gate.runs`, which
+tests/test_pytest_plugin.py and tests/test_physical_gate.py reuse (`checked`): a finished run there is
+re-decided, not re-run.
 """
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 import shutil
 import subprocess
@@ -26,138 +31,156 @@ import pytest
 
 from graspsim.cli import main
 from graspsim.errors import SpecError
-from graspsim.paths import PROTOCOLS_DIR
 from graspsim.policy import PolicyRef
 from graspsim.protocol import check
 
 REPO = Path(__file__).resolve().parents[1]
-GATE = PROTOCOLS_DIR / "ci-gate.toml"
-BASELINE = REPO / "tests" / "baselines" / "ci-gate-ggcnn.json"
-DEGRADED = f"{REPO / 'tests' / 'degraded_ggcnn.py'}:make_policy"
-POLICIES = {"unchanged": "ggcnn", "degraded": DEGRADED}
-# the unchanged network: the gate's own 40 attempts, the run tests/test_physical_gate.py reuses; the degraded one
-# loses about half its grasps, and 20 paired attempts show it at p ~ 0.002
-ATTEMPTS = {"unchanged": 40, "degraded": 20}
-MIN_RATE = 0.7
+OWN_ATTEMPTS = 6  # the baseline this module makes: the gate's first 6 attempts of the shipped GG-CNN
 
 
-def check_runs(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The session's folder of candidate runs, one per POLICIES key (shared with test_pytest_plugin.py)."""
-    return tmp_path_factory.getbasetemp() / "graspsim-check-runs"
-
-
-def check_argv(name: str, runs: Path, *extra: str) -> list[str]:
-    """`graspsim check` of POLICIES[name] on the gate's first ATTEMPTS[name] attempts, its run kept in runs/name."""
-    return [
-        "check",
-        *("--protocol", str(GATE), "--policy", POLICIES[name], "--baseline", str(BASELINE)),
-        *("--attempts", str(ATTEMPTS[name]), "--min-rate", str(MIN_RATE), "--out", str(runs / name), "--quiet", *extra),
-    ]
-
-
-def run_command(argv: list[str]) -> tuple[int, str]:
-    """main(argv) in this process: its exit code and what it printed."""
-    printed = io.StringIO()
-    with contextlib.redirect_stdout(printed):
-        code = main(argv)
-    return code, printed.getvalue()
-
-
-@pytest.fixture(scope="module")
-def checked(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[int, str]]:
-    """Both policies checked by the command: {name: (exit code, explanation)}."""
-    runs = check_runs(tmp_path_factory)
-    return {name: run_command(check_argv(name, runs)) for name in POLICIES}
-
-
-def _as_json(name: str, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+def _as_json(name: str, gate, run_command) -> dict[str, Any]:
     """The verdict on the kept run again, as JSON (the run is reused, not repeated)."""
-    code, printed = run_command(check_argv(name, check_runs(tmp_path_factory), "--json"))
+    code, printed = run_command(gate.argv(name, "--json"))
     verdict = json.loads(printed)
     assert code == (0 if verdict["passed"] else 1)
     return verdict
 
 
 @pytest.mark.slow
-def test_the_degraded_policy_fails_with_an_explanation(checked, tmp_path_factory):
+def test_the_degraded_policy_fails_with_an_explanation(checked, gate, run_command):
     code, text = checked["degraded"]
     assert code == 1, text
     lines = text.splitlines()
     assert lines[0].startswith("graspsim check: FAIL") and "significantly below the baseline" in lines[0]
     assert "Wilson" in lines[1] and "Wilson" in lines[2] and "the same attempts" in lines[2]
     assert "exact McNemar" in text and "p = " in text
-    verdict = _as_json("degraded", tmp_path_factory)
+    verdict = _as_json("degraded", gate, run_command)
     assert verdict["paired"] and verdict["p_value"] < 0.01, verdict
     assert verdict["candidate"]["rate"] <= verdict["baseline"]["rate"] - 0.3, verdict
     flips = verdict["flips"]
     assert len(flips) == verdict["discordant"][0] >= 5
     for flip in flips:  # each flip: its line, its failure category, a replay command for it
         assert flip["category"] != "success"
-        assert flip["replay"].startswith(f"graspsim replay {BASELINE} --index {flip['index']} --policy ")
+        assert flip["replay"].startswith(f"graspsim replay {gate.baseline} --index {flip['index']} --policy ")
         assert any(flip["replay"] in line and flip["category"] in line for line in lines), flip
 
 
 @pytest.mark.slow
-def test_the_unchanged_policy_passes(checked, tmp_path_factory):
+def test_the_unchanged_policy_passes(checked, gate, run_command):
+    """What `graspsim check` decides against the committed baseline: a pass, paired, the bit-identical count
+    reported.  Every outcome is demanded bit for bit only where the baseline was made on this machine; elsewhere
+    the explanation names what differs."""
     code, text = checked["unchanged"]
     assert code == 0, text
     assert text.startswith("graspsim check: PASS")
-    verdict = _as_json("unchanged", tmp_path_factory)
-    assert verdict["paired"] and verdict["discordant"] == [0, 0] and verdict["p_value"] == 1.0
-    assert verdict["candidate"]["attempts"] == ATTEMPTS["unchanged"] and verdict["flips"] == []
+    verdict = _as_json("unchanged", gate, run_command)
+    attempts = gate.attempts["unchanged"]
+    assert verdict["passed"] and verdict["paired"] and verdict["candidate"]["attempts"] == attempts, verdict
+    identical = verdict["identical"]
+    assert isinstance(identical, int) and 0 <= identical <= attempts, identical
+    assert f"{identical} of {attempts} outcomes bit-identical to the baseline's" in text
+    assert len(verdict["flips"]) == verdict["discordant"][0]
+    machine_notes = [note for note in verdict["notes"] if note.startswith("machine: ")]
+    if gate.made_here:
+        assert verdict["discordant"] == [0, 0] and verdict["p_value"] == 1.0 and verdict["flips"] == []
+        assert identical == attempts and not machine_notes, verdict
+    else:
+        assert machine_notes and machine_notes[0] in text, verdict["notes"]
 
 
 @pytest.mark.slow
-def test_a_user_gets_exit_1_and_the_same_text(checked, tmp_path_factory):
+def test_a_user_gets_exit_1_and_the_same_text(checked, gate):
     """As CI runs it: a fresh interpreter, the kept degraded run re-decided, exit code 1, the same explanation."""
-    argv = check_argv("degraded", check_runs(tmp_path_factory))
     done = subprocess.run(
-        [sys.executable, "-m", "graspsim.cli", *argv], capture_output=True, text=True, timeout=120, cwd=REPO
+        [sys.executable, "-m", "graspsim.cli", *gate.argv("degraded")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=REPO,
     )
     assert done.returncode == 1, done.stderr
     assert done.stdout == checked["degraded"][1]
     assert "Traceback" not in done.stderr
 
 
-def test_a_rerun_repeats_every_outcome_bit_for_bit(tmp_path):
+@pytest.fixture(scope="module")
+def own_baseline(gate, tmp_path_factory) -> Path:
+    """A baseline made here, now: the gate's first OWN_ATTEMPTS attempts of the shipped GG-CNN, its run kept in
+    first/ beside it.  The one kind of baseline whose outcomes a test may demand bit for bit."""
+    folder = tmp_path_factory.mktemp("own-baseline")
+    path = folder / "baseline.json"
+    check.update_baseline(gate.protocol, PolicyRef("ggcnn"), path, OWN_ATTEMPTS, out=folder / "first")
+    return path
+
+
+@pytest.mark.slow
+def test_a_rerun_repeats_every_outcome_bit_for_bit(gate, own_baseline, tmp_path):
     """A baseline made from one run, then checked by a second run: every record equal but its timings, so
     on one machine a pass cannot turn into a fail by chance."""
-    ggcnn, attempts = PolicyRef("ggcnn"), 6
-    check.update_baseline(GATE, ggcnn, tmp_path / "baseline.json", attempts, out=tmp_path / "first")
-    result = check.run_check(GATE, ggcnn, tmp_path / "baseline.json", attempts=attempts, out=tmp_path / "second")
-    assert result.passed and result.paired and result.identical == attempts, result.explanation()
+    second = tmp_path / "second"
+    result = check.run_check(gate.protocol, PolicyRef("ggcnn"), own_baseline, attempts=OWN_ATTEMPTS, out=second)
+    assert result.passed and result.paired and result.identical == OWN_ATTEMPTS, result.explanation()
+    assert result.discordant == (0, 0) and result.p_value == 1.0 and not result.notes, result.explanation()
 
-    def records(run: str) -> list[dict[str, Any]]:
-        rows = [json.loads(line) for line in (tmp_path / run / "attempts.jsonl").read_text().splitlines()]
+    def records(run: Path) -> list[dict[str, Any]]:
+        rows = [json.loads(line) for line in (run / "attempts.jsonl").read_text().splitlines()]
         return [{k: v for k, v in row.items() if k != "timings"} for row in sorted(rows, key=lambda r: r["index"])]
 
-    assert records("first") == records("second")
-    assert len(records("first")) == attempts
+    assert records(own_baseline.parent / "first") == records(second)
+    assert len(records(second)) == OWN_ATTEMPTS
 
 
-def _seed_one(tmp_path: Path) -> Path:
+@pytest.mark.slow
+def test_replay_repeats_a_baseline_attempt_and_says_so(own_baseline, run_command, tmp_path):
+    """`graspsim replay` of an attempt of a baseline made here: the same outcome, every measurement."""
+    argv = ["replay", str(own_baseline), "--index", "2", "--out", str(tmp_path / "strip.png")]
+    code, printed = run_command(argv)
+    assert code == 0 and (tmp_path / "strip.png").stat().st_size > 0
+    row = check.load_baseline(own_baseline).rows[2]
+    assert f"attempt 2 of seed 0, ggcnn: {row['category']}; as in the baseline" in printed, printed
+
+
+@pytest.mark.slow
+def test_replay_rebuilds_an_attempt_of_the_committed_baseline(gate, run_command, tmp_path):
+    """The committed baseline's recorded run still rebuilds its attempts (docs/ci.md's replay command), and the
+    replay says how its outcome compares: the baseline's bit for bit where the baseline was made here."""
+    argv = ["replay", str(gate.baseline), "--index", "2", "--out", str(tmp_path / "strip.png")]
+    code, printed = run_command(argv)
+    assert code == 0 and (tmp_path / "strip.png").stat().st_size > 0
+    row = check.load_baseline(gate.baseline).rows[2]
+    assert "attempt 2 of seed 0, ggcnn: " in printed, printed
+    if gate.made_here:
+        assert f"ggcnn: {row['category']}; as in the baseline" in printed, printed
+    else:
+        notes = ("as in the baseline", f"the baseline's category ({row['category']})", "the baseline says")
+        assert any(note in printed for note in notes), printed
+
+
+def _seed_one(gate, tmp_path: Path) -> Path:
     """The gate protocol on other scenes (seed 1): another protocol."""
     other = tmp_path / "other.toml"
-    other.write_text(GATE.read_text().replace("seed = 0", "seed = 1", 1))
+    other.write_text(gate.protocol.read_text().replace("seed = 0", "seed = 1", 1))
     return other
 
 
-def test_update_baseline_refuses_another_protocols_baseline(tmp_path, capsys):
+def test_update_baseline_refuses_another_protocols_baseline(gate, tmp_path, capsys, work):
     copy = tmp_path / "gate.json"
-    shutil.copy(BASELINE, copy)
-    argv = ["check", "--protocol", str(_seed_one(tmp_path)), "--policy", "oracle", "--baseline", str(copy)]
+    shutil.copy(gate.baseline, copy)
+    argv = ["check", "--protocol", str(_seed_one(gate, tmp_path)), "--policy", "oracle", "--baseline", str(copy)]
     code = main([*argv, "--update-baseline", "--out", str(tmp_path / "OUT")])
     err = capsys.readouterr().err
-    made = json.loads(BASELINE.read_text())["protocol"]["sha256"]
+    made = json.loads(gate.baseline.read_text())["protocol"]["sha256"]
     assert code == 2 and len(err.strip().splitlines()) == 1, err
     assert "--baseline" in err and made in err and "refusing to overwrite" in err and "seed" in err
-    assert copy.read_bytes() == BASELINE.read_bytes() and not (tmp_path / "OUT").exists()
+    assert copy.read_bytes() == gate.baseline.read_bytes() and not (tmp_path / "OUT").exists()
     with pytest.raises(SpecError, match=made):
-        check.update_baseline(_seed_one(tmp_path), PolicyRef("oracle"), copy)
+        check.update_baseline(_seed_one(gate, tmp_path), PolicyRef("oracle"), copy)
+    assert work.nothing, work  # refused before the run: no scene compiled, no attempt laid out
 
 
-def test_protocol_differences_ignore_names_and_new_fields_at_their_default():
-    made = json.loads(BASELINE.read_text())["run"]["protocol"]
+def test_protocol_differences_ignore_names_and_new_fields_at_their_default(gate):
+    baseline = gate.baseline
+    made = json.loads(baseline.read_text())["run"]["protocol"]
     renamed = {**made, "name": "renamed", "description": "", "sha256": "x", "file": None}
     assert check.protocol_differences(made, renamed) == []
     older = json.loads(json.dumps(made))
@@ -165,9 +188,9 @@ def test_protocol_differences_ignore_names_and_new_fields_at_their_default():
     assert check.protocol_differences(older, made) == []
     other_seed = {**made, "seed": 1}
     assert check.protocol_differences(made, other_seed) == [("seed", 0, 1)]
-    check.refuse_other_protocol(BASELINE, renamed)  # the same scenes under another name: may be overwritten
+    check.refuse_other_protocol(baseline, renamed)  # the same scenes under another name: may be overwritten
     with pytest.raises(SpecError, match="refusing to overwrite"):
-        check.refuse_other_protocol(BASELINE, {**other_seed, "sha256": "x"})
+        check.refuse_other_protocol(baseline, {**other_seed, "sha256": "x"})
 
 
 def _baseline(successes: list[bool]) -> check.Baseline:
@@ -228,19 +251,12 @@ def test_the_min_rate_fails_on_its_own():
     assert result.reasons == ("the success rate 75.0 % is below --min-rate 80.0 %",)
 
 
-def test_a_missing_baseline_says_how_to_make_one(tmp_path, capsys):
-    argv = ["check", "--protocol", str(GATE), "--policy", "oracle", "--baseline", str(tmp_path / "none.json")]
+def test_a_missing_baseline_says_how_to_make_one(gate, tmp_path, capsys, work):
+    argv = ["check", "--protocol", str(gate.protocol), "--policy", "oracle", "--baseline", str(tmp_path / "none.json")]
     assert main([*argv, "--out", str(tmp_path / "OUT")]) == 2
     err = capsys.readouterr().err
     assert "--baseline" in err and "--update-baseline" in err and not (tmp_path / "OUT").exists()
-
-
-@pytest.mark.slow
-def test_replay_repeats_a_baseline_attempt_and_says_so(tmp_path):
-    code, printed = run_command(["replay", str(BASELINE), "--index", "2", "--out", str(tmp_path / "strip.png")])
-    assert code == 0 and (tmp_path / "strip.png").stat().st_size > 0
-    row = check.load_baseline(BASELINE).rows[2]
-    assert f"attempt 2 of seed 0, ggcnn: {row['category']}; as in the baseline" in printed, printed
+    assert work.nothing, work
 
 
 def _documented_commands() -> list[list[str]]:

@@ -17,7 +17,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-from test_evaluate import write_tiny_dataset
 
 from graspsim import cli
 from graspsim.cli import _light_levels, _non_negative_int, _positive_int, build_parser, main
@@ -235,9 +234,10 @@ BASE = {
 
 
 @pytest.fixture(scope="module")
-def tiny(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """Nine scenes under normal and D light (tests/test_evaluate.py's), for the commands that read a dataset."""
-    return write_tiny_dataset(tmp_path_factory.mktemp("tiny") / "dataset")
+def tiny(tiny_dataset, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Nine scenes under normal and D light (conftest's, tests/test_evaluate.py's), for the commands that read a
+    dataset."""
+    return tiny_dataset.write(tmp_path_factory.mktemp("tiny") / "dataset")
 
 
 def _exit_code(argv: list[str]) -> int:
@@ -292,21 +292,23 @@ def test_every_flag_has_a_case():
 
 
 @pytest.mark.parametrize("case", CASES, ids=str)
-def test_a_bad_flag_is_one_sentence(case, tmp_path, tiny, capsys, monkeypatch):
+def test_a_bad_flag_is_one_sentence(case, tmp_path, tiny, capsys, monkeypatch, work):
     monkeypatch.chdir(tmp_path)  # a default --out would land here
     code = _exit_code(_argv(case, tmp_path, tiny, BASE.get(case.command, ())))
     captured = capsys.readouterr()
     _check(case, tmp_path, tiny, code, captured.err)
     assert not (tmp_path / "runs").exists(), case
+    assert work.nothing, f"{case}: {work}"  # refused before any work: no scene compiled, none laid out
 
 
 @pytest.mark.parametrize("case", MISSING, ids=str)
-def test_a_missing_flag_is_one_sentence(case, tmp_path, tiny, capsys, monkeypatch):
+def test_a_missing_flag_is_one_sentence(case, tmp_path, tiny, capsys, monkeypatch, work):
     monkeypatch.chdir(tmp_path)
     code = _exit_code(_argv(case, tmp_path, tiny, _without(case.flag, BASE.get(case.command, ()))))
     err = capsys.readouterr().err
     _check(case, tmp_path, tiny, code, err)
     assert "required" in err
+    assert work.nothing, f"{case}: {work}"
 
 
 def test_render_refuses_light_and_says_why(capsys, tmp_path):

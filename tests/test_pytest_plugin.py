@@ -1,7 +1,9 @@
 """The pytest plugin (graspsim.pytest_plugin, found through the `pytest11` entry point) as a user's tests use it.
 
-Each case writes a user's test file and runs pytest on it (pytester).  The physical runs are test_check.py's
-(`check_runs`): made once in the session, reused here through `out=`, so these cases decide without re-running.
+Each case writes a user's test file and runs pytest on it (pytester).  The physical runs are conftest's gate
+runs (`checked`, also tests/test_check.py's): made once in the session, reused here through `out=`, so these
+cases decide without re-running.  The committed baseline is compared as the check compares it: the bit-identical
+count is reported, and required to be every attempt only where the baseline was made on this machine.
 """
 
 from __future__ import annotations
@@ -9,21 +11,19 @@ from __future__ import annotations
 import json
 
 import pytest
-from test_check import ATTEMPTS, BASELINE, DEGRADED, GATE, MIN_RATE, check_argv, check_runs, checked, run_command
 
 pytest_plugins = ["pytester"]
-_ = checked  # the module fixture that makes the runs, shared with test_check.py
 
 
-def _user_test(runs, name: str, policy: str, **extra: object) -> str:
-    """A user's test module calling the fixture on the kept run `runs/name`."""
+def _user_test(gate, name: str, **extra: object) -> str:
+    """A user's test module calling the fixture on the kept run `gate.runs/name`."""
     arguments = {
-        "policy": policy,
-        "protocol": str(GATE),
-        "baseline": str(BASELINE),
-        "min_rate": MIN_RATE,
-        "attempts": ATTEMPTS[name],
-        "out": str(runs / name),
+        "policy": gate.policies[name],
+        "protocol": str(gate.protocol),
+        "baseline": str(gate.baseline),
+        "min_rate": gate.min_rate,
+        "attempts": gate.attempts[name],
+        "out": str(gate.runs / name),
         **extra,
     }
     call = ", ".join(f"{key}={value!r}" for key, value in arguments.items())
@@ -31,9 +31,8 @@ def _user_test(runs, name: str, policy: str, **extra: object) -> str:
 
 
 @pytest.mark.slow
-def test_the_plugin_fails_a_degraded_policy_with_the_commands_text(pytester, checked, tmp_path_factory):
-    runs = check_runs(tmp_path_factory)
-    pytester.makepyfile(test_user=_user_test(runs, "degraded", DEGRADED))
+def test_the_plugin_fails_a_degraded_policy_with_the_commands_text(pytester, checked, gate):
+    pytester.makepyfile(test_user=_user_test(gate, "degraded"))
     result = pytester.runpytest("-p", "no:cacheprovider")
     result.assert_outcomes(failed=1)
     output = result.stdout.str()
@@ -43,29 +42,33 @@ def test_the_plugin_fails_a_degraded_policy_with_the_commands_text(pytester, che
 
 
 @pytest.mark.slow
-def test_the_plugin_passes_the_unchanged_policy_and_returns_the_verdict(pytester, checked, tmp_path_factory):
-    runs = check_runs(tmp_path_factory)
+def test_the_plugin_passes_the_unchanged_policy_and_returns_the_verdict(pytester, checked, gate):
+    """The verdict `graspsim check` reaches, returned: passed, paired, the bit-identical count an int (every
+    attempt where the committed baseline was made on this machine, gate.made_here)."""
+    attempts = gate.attempts["unchanged"]
+    exact = f" == {attempts}" if gate.made_here else f" in range({attempts + 1})"
     pytester.makepyfile(
-        test_user=_user_test(runs, "unchanged", "ggcnn").replace("    graspsim_check(", "    result = graspsim_check(")
-        + "    assert result.passed and result.paired and result.identical == 40\n"
+        test_user=_user_test(gate, "unchanged").replace("    graspsim_check(", "    result = graspsim_check(")
+        + "    assert result.passed and result.paired, result.explanation()\n"
+        + f"    assert isinstance(result.identical, int) and result.identical{exact}, result.explanation()\n"
     )
     pytester.runpytest("-p", "no:cacheprovider").assert_outcomes(passed=1)
 
 
 @pytest.mark.slow
-def test_update_baseline_from_the_command_line(pytester, checked, tmp_path_factory):
-    """`pytest --graspsim-update-baseline` writes the baseline the test names (from the kept run here)."""
-    runs = check_runs(tmp_path_factory)
+def test_update_baseline_from_the_command_line(pytester, checked, gate, run_command):
+    """`pytest --graspsim-update-baseline` writes the baseline the test names (from the kept run here), and the
+    same run checked against it repeats every outcome: a baseline made here."""
     written = pytester.path / "new-baseline.json"
-    pytester.makepyfile(
-        test_user=_user_test(runs, "unchanged", "ggcnn").replace(repr(str(BASELINE)), repr(str(written)))
-    )
+    pytester.makepyfile(test_user=_user_test(gate, "unchanged").replace(repr(str(gate.baseline)), repr(str(written))))
     pytester.runpytest("-p", "no:cacheprovider", "--graspsim-update-baseline").assert_outcomes(passed=1)
     made = json.loads(written.read_text())
-    assert [row["index"] for row in made["attempts"]] == list(range(ATTEMPTS["unchanged"]))
-    assert made["protocol"]["sha256"] == json.loads(BASELINE.read_text())["protocol"]["sha256"]
-    code, _ = run_command(check_argv("unchanged", runs)[:-1] + ["--baseline", str(written), "--quiet"])
-    assert code == 0
+    attempts = gate.attempts["unchanged"]
+    assert [row["index"] for row in made["attempts"]] == list(range(attempts))
+    assert made["protocol"]["sha256"] == json.loads(gate.baseline.read_text())["protocol"]["sha256"]
+    code, printed = run_command(gate.argv("unchanged")[:-1] + ["--baseline", str(written), "--quiet", "--json"])
+    verdict = json.loads(printed)
+    assert code == 0 and verdict["identical"] == attempts and verdict["discordant"] == [0, 0], verdict
 
 
 def test_the_marker_selects_and_skips_checks(pytester):
@@ -93,7 +96,7 @@ def test_plain():
     assert "graspsim: a physical regression check" in pytester.runpytest("--markers").stdout.str()
 
 
-def test_the_importable_function_fails_a_mistake_in_one_sentence(pytester, tmp_path):
+def test_the_importable_function_fails_a_mistake_in_one_sentence(pytester, gate, tmp_path):
     """A missing baseline (nothing runs): the test fails with graspsim's one sentence, not a traceback."""
     missing = tmp_path / "none.json"
     pytester.makepyfile(
@@ -101,7 +104,7 @@ def test_the_importable_function_fails_a_mistake_in_one_sentence(pytester, tmp_p
 from graspsim.pytest_plugin import graspsim_check
 
 def test_still_grasps():
-    graspsim_check(policy="oracle", protocol={str(GATE)!r}, baseline={str(missing)!r}, min_rate=0.8)
+    graspsim_check(policy="oracle", protocol={str(gate.protocol)!r}, baseline={str(missing)!r}, min_rate=0.8)
 """
     )
     result = pytester.runpytest("-p", "no:cacheprovider")

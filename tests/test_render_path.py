@@ -6,7 +6,6 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 import pytest
-from test_rig import Recorder
 
 from graspsim.config import AttemptConfig, SensorConfig
 from graspsim.errors import PolicyError
@@ -40,28 +39,19 @@ def _two_pass_reference(rig: Rig, spec) -> tuple[np.ndarray, np.ndarray, np.ndar
     return rgb, depth, ids
 
 
-@pytest.fixture()
-def passes(monkeypatch) -> list[int]:
-    """How many times mjr_render draws (the camera calls it through the mujoco module)."""
-    drawn: list[int] = []
-    draw = mujoco.mjr_render
-    monkeypatch.setattr(mujoco, "mjr_render", lambda *args: (drawn.append(1), draw(*args))[1])
-    return drawn
-
-
 @pytest.mark.parametrize("name", sorted(CAMERAS))
-def test_one_pass_rgbd_is_the_two_pass_render_to_the_bit(ec66_rig, name, passes):
+def test_one_pass_rgbd_is_the_two_pass_render_to_the_bit(ec66_rig, name, render_passes):
     ec66_rig.reset(0, 2)
     spec = CAMERAS[name]
     rgb, depth, ids = _two_pass_reference(ec66_rig, spec)
     camera = RGBDCamera(ec66_rig.scene.model, ec66_rig.scene.camera_name, spec)
     try:
         assert camera.depth_from_colour_pass  # the tabletop does not multisample (tabletop.xml <quality>)
-        passes.clear()
+        render_passes.clear()
         frames = camera.render(ec66_rig.scene.data)
-        assert len(passes) == 1
+        assert len(render_passes) == 1
         with_mask = camera.render(ec66_rig.scene.data, segmentation=True)
-        assert len(passes) == 3  # the mask adds the segment pass, nothing else
+        assert len(render_passes) == 3  # the mask adds the segment pass, nothing else
     finally:
         camera.close()
     assert frames.rgb.dtype == np.uint8 and np.array_equal(frames.rgb, rgb)
@@ -71,7 +61,7 @@ def test_one_pass_rgbd_is_the_two_pass_render_to_the_bit(ec66_rig, name, passes)
     assert len(set(np.unique(ids)) - {-1}) > 3  # desk, objects, robot: ids worth comparing
 
 
-def test_a_multisampled_model_takes_depth_from_the_segment_pass(ec66_rig, passes):
+def test_a_multisampled_model_takes_depth_from_the_segment_pass(ec66_rig, render_passes):
     """With offsamples > 0 the colour pass's depth buffer is one sample's, not the pixel centre's: depth then
     comes from the segment pass, so the images are still mujoco.Renderer's."""
     model, spec = ec66_rig.scene.model, ec66_rig.scene.camera_spec
@@ -85,20 +75,20 @@ def test_a_multisampled_model_takes_depth_from_the_segment_pass(ec66_rig, passes
         model.vis.quality.offsamples = samples
     try:
         assert not camera.depth_from_colour_pass
-        passes.clear()
+        render_passes.clear()
         frames = camera.render(ec66_rig.scene.data)
-        assert len(passes) == 2
+        assert len(render_passes) == 2
     finally:
         camera.close()
     assert np.array_equal(frames.rgb, rgb) and np.array_equal(frames.depth, depth)
     assert not np.array_equal(rgb, ec66_rig.camera.render_rgb(ec66_rig.scene.data))  # multisampling shows
 
 
-def test_depth_alone_is_one_segment_pass(ec66_rig, passes):
+def test_depth_alone_is_one_segment_pass(ec66_rig, render_passes):
     ec66_rig.reset(0, 2)
-    passes.clear()
+    render_passes.clear()
     frames = ec66_rig.camera.render(ec66_rig.scene.data, rgb=False)
-    assert len(passes) == 1 and frames.rgb is None and frames.segmentation is None
+    assert len(render_passes) == 1 and frames.rgb is None and frames.segmentation is None
     assert np.array_equal(frames.depth, ec66_rig.camera.render(ec66_rig.scene.data).depth)
 
 
@@ -165,11 +155,8 @@ def test_networks_declare_the_inputs_of_their_registry_row(name):
     assert policy_inputs(entry.untrained()) == entry.inputs
 
 
-def test_an_attempt_gives_a_depth_only_policy_no_rgb(ec66_rig):
-    class DepthRecorder(Recorder):
-        inputs = "depth"
-
-    recorder = DepthRecorder()
+def test_an_attempt_gives_a_depth_only_policy_no_rgb(ec66_rig, recorder):
+    recorder = recorder(inputs="depth")
     record = run_attempt(ec66_rig, recorder, 0, 2)
     assert record["outcome"]["category"] == "success", record["outcome"]
     (obs,) = recorder.seen

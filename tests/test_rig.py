@@ -28,20 +28,6 @@ def rig() -> Rig:
     return Rig(AttemptConfig())
 
 
-class Recorder:
-    """The oracle, keeping every observation it is given and asking for every extra."""
-
-    needs = NEEDS
-
-    def __init__(self) -> None:
-        self.oracle = load_policy(PolicyRef("oracle"))
-        self.seen: list = []
-
-    def predict(self, obs):
-        self.seen.append(obs)
-        return self.oracle.predict(obs)
-
-
 def _same_observation(a, b) -> None:
     assert np.array_equal(a.rgb, b.rgb) and a.rgb.dtype == b.rgb.dtype
     assert np.array_equal(a.depth, b.depth) and a.depth.dtype == b.depth.dtype
@@ -51,9 +37,9 @@ def _same_observation(a, b) -> None:
     assert a.meta == b.meta
 
 
-def test_the_rig_has_no_policy_and_observes_what_the_attempt_gives_the_policy(rig):
+def test_the_rig_has_no_policy_and_observes_what_the_attempt_gives_the_policy(rig, recorder):
     assert not hasattr(rig, "policy")
-    recorder = Recorder()
+    recorder = recorder()  # the oracle, keeping every observation it is given and asking for every extra
     record = run_attempt(rig, recorder, 0, 2)
     assert record["outcome"]["category"] == "success", record["outcome"]
     (given,) = recorder.seen
