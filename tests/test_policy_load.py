@@ -1,7 +1,9 @@
 """A broken policy is caught at load, before any attempt or run directory: the probe check, network files.
 
-The command-line cases run `graspsim run` in a subprocess as a user would: each must exit non-zero within
-10 s with one stderr line naming the problem, and leave no run directory behind.
+The command-line cases run `graspsim run` in this process (conftest's `cli`): each must exit non-zero with one
+stderr line naming the problem, having done no work (conftest's `work`: no scene compiled, no attempt laid out),
+and leave no run directory behind.  The cases about worker processes run the command in a fresh interpreter, as
+a user would.
 """
 
 from __future__ import annotations
@@ -10,7 +12,6 @@ import json
 import subprocess
 import sys
 import textwrap
-import time
 import warnings
 from pathlib import Path
 
@@ -67,50 +68,56 @@ def _policy_file(folder: Path, body: str, name: str = "user_policy.py") -> Path:
 
 
 def _run_cli(out: Path, *args: str) -> subprocess.CompletedProcess:
-    """`graspsim run ... --out out` in a subprocess from the repository root; returns the finished process."""
+    """`graspsim run ... --out out` in a subprocess from the repository root; returns the finished process (the
+    timeout only stops a hung run)."""
     command = [sys.executable, "-m", "graspsim.cli", "run", *args, "--attempts", "2", "--out", str(out), "--quiet"]
-    started = time.perf_counter()
-    done = subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=60)
-    done.wall_s = time.perf_counter() - started  # type: ignore[attr-defined]
-    return done
+    return subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=300)
 
 
-def _assert_refused_at_load(done: subprocess.CompletedProcess, out: Path, *expected: str) -> str:
-    lines = [line for line in done.stderr.splitlines() if line.strip()]
-    assert done.returncode != 0, done.stderr
-    assert len(lines) == 1, done.stderr
-    assert "Traceback" not in done.stderr
-    for text in expected:
-        assert text in lines[0], lines[0]
-    assert done.wall_s < 10.0, f"{done.wall_s:.1f} s"
-    assert not out.exists(), "a run directory was created for a policy refused at load"
-    return lines[0]
+@pytest.fixture
+def refused_at_load(cli, work):
+    """refused_at_load(out, *args, expected=...): `graspsim run ARGS --attempts 2 --out OUT` in this process must
+    be refused before any work (no scene compiled, no attempt laid out, no run directory), on one stderr line that
+    holds every expected text; returns that line."""
+
+    def run(out: Path, *args: str, expected: tuple[str, ...]) -> str:
+        ran = cli("run", *args, "--attempts", "2", "--out", str(out), "--quiet")
+        assert ran.code != 0, ran.err
+        assert len(ran.lines) == 1, ran.err
+        assert "Traceback" not in ran.err
+        for text in expected:
+            assert text in ran.lines[0], ran.lines[0]
+        assert work.nothing, work
+        assert not out.exists(), "a run directory was created for a policy refused at load"
+        return ran.lines[0]
+
+    return run
 
 
 # ---- the command line: one sentence each, before a run directory exists ---------------------------------------
 
 
-def test_a_network_with_three_outputs_is_refused_at_load(tmp_path):
+def test_a_network_with_three_outputs_is_refused_at_load(refused_at_load, tmp_path):
     path = tmp_path / "three.pt"
     _quietly(torch.jit.save, _quietly(torch.jit.script, ThreeOutputNet()), str(path))
     out = tmp_path / "run"
-    line = _assert_refused_at_load(_run_cli(out, "--policy", str(path)), out, "(q, cos2θ, sin2θ, width)")
+    line = refused_at_load(out, "--policy", str(path), expected=("(q, cos2θ, sin2θ, width)",))
     assert "returned 3 outputs" in line and "[1, 1, 224, 224]" in line
 
 
-def test_a_traced_network_without_attributes_fed_the_wrong_channels_is_refused(tmp_path):
+def test_a_traced_network_without_attributes_fed_the_wrong_channels_is_refused(refused_at_load, tmp_path):
     net = TinyMapNet(channels=4).eval()
     net.graspsim_input = "rgbd"  # lost by trace: only a scripted module keeps Python attributes
     path = tmp_path / "traced.pt"
     _quietly(torch.jit.save, _quietly(torch.jit.trace, net, torch.zeros(1, 4, 64, 64)), str(path))
     out = tmp_path / "run"
-    line = _assert_refused_at_load(
-        _run_cli(out, "--policy", str(path)), out, "the network expects 4 input channels; set graspsim_input"
+    line = refused_at_load(
+        out, "--policy", str(path), expected=("the network expects 4 input channels; set graspsim_input",)
     )
     assert "trace" in line and "--policy-arg input=rgbd" in line
 
 
-def test_a_policy_returning_a_tuple_is_told_to_wrap_it(tmp_path):
+def test_a_policy_returning_a_tuple_is_told_to_wrap_it(refused_at_load, tmp_path):
     path = _policy_file(
         tmp_path,
         """
@@ -124,13 +131,13 @@ def test_a_policy_returning_a_tuple_is_told_to_wrap_it(tmp_path):
         """,
     )
     out = tmp_path / "run"
-    line = _assert_refused_at_load(
-        _run_cli(out, "--policy", f"{path}:make"), out, "must return a GraspPrediction or a list of them"
+    line = refused_at_load(
+        out, "--policy", f"{path}:make", expected=("must return a GraspPrediction or a list of them",)
     )
     assert "tuple (4 floats): wrap them as GraspPrediction(u, v, angle, width)" in line
 
 
-def test_a_predict_that_raises_on_the_probe_is_named(tmp_path):
+def test_a_predict_that_raises_on_the_probe_is_named(refused_at_load, tmp_path):
     path = _policy_file(
         tmp_path,
         """
@@ -144,22 +151,21 @@ def test_a_predict_that_raises_on_the_probe_is_named(tmp_path):
         """,
     )
     out = tmp_path / "run"
-    _assert_refused_at_load(_run_cli(out, "--policy", f"{path}:make"), out, "predict() raised KeyError", "'label'")
+    refused_at_load(out, "--policy", f"{path}:make", expected=("predict() raised KeyError", "'label'"))
 
 
-def test_an_unknown_policy_arg_on_a_network_file_lists_the_accepted_keys(tmp_path):
+def test_an_unknown_policy_arg_on_a_network_file_lists_the_accepted_keys(refused_at_load, tmp_path):
     path = tmp_path / "net.pt"
     _quietly(torch.jit.save, _quietly(torch.jit.script, TinyMapNet(1)), str(path))
     out = tmp_path / "run"
-    _assert_refused_at_load(
-        _run_cli(out, "--policy", str(path), "--policy-arg", "sz=160"),
+    refused_at_load(
         out,
-        "--policy-arg 'sz' is not accepted for a network file",
-        "accepted: input, size, top_k, rgb_centred",
+        *("--policy", str(path), "--policy-arg", "sz=160"),
+        expected=("--policy-arg 'sz' is not accepted for a network file", "accepted: input, size, top_k, rgb_centred"),
     )
 
 
-def test_an_unknown_policy_arg_on_a_factory_lists_its_parameters(tmp_path):
+def test_an_unknown_policy_arg_on_a_factory_lists_its_parameters(refused_at_load, tmp_path):
     path = _policy_file(
         tmp_path,
         """
@@ -176,11 +182,10 @@ def test_an_unknown_policy_arg_on_a_factory_lists_its_parameters(tmp_path):
         """,
     )
     out = tmp_path / "run"
-    _assert_refused_at_load(
-        _run_cli(out, "--policy", f"{path}:make", "--policy-arg", "size=160"),
+    refused_at_load(
         out,
-        "--policy-arg 'size' is not a parameter of its factory",
-        "make accepts: width=30.0, margin=0.01",
+        *("--policy", f"{path}:make", "--policy-arg", "size=160"),
+        expected=("--policy-arg 'size' is not a parameter of its factory", "make accepts: width=30.0, margin=0.01"),
     )
 
 
@@ -189,12 +194,12 @@ def test_an_unknown_policy_arg_on_a_factory_lists_its_parameters(tmp_path):
 
 @pytest.mark.parametrize("camera", sorted(CAMERAS))
 @pytest.mark.parametrize("spec", ["oracle", "random", "heuristic", f"{NAIVE_POLICY}:make_policy"])
-def test_the_baselines_and_the_naive_user_policy_pass_the_probe_quickly(spec, camera):
+def test_the_baselines_and_the_naive_user_policy_pass_the_probe_quickly(spec, camera, work, render_passes):
+    """Quickly: the probe's observation is synthesised, so passing it compiles no scene and renders nothing."""
     config = AttemptConfig(sensor=SensorConfig(camera=camera))
-    started = time.perf_counter()
     policy = load_policy(PolicyRef(spec))
     check_policy(policy, config, spec)
-    assert time.perf_counter() - started < 10.0
+    assert work.nothing and render_passes == [], (work, len(render_passes))
 
 
 def test_the_probe_box_is_where_its_ground_truth_says():

@@ -27,6 +27,7 @@ object_ids = ["{SLEEPY}", "{AWAKE}"]  # round robin: attempts 0 and 2 are about 
 [execution]
 policy_timeout_s = 0.5
 """
+HANG_S = 30.0  # how long the sleeper sleeps: 60 times the limit
 # the oracle, except that it hangs (far past the limit) whenever the target is SLEEPY; the load check's probe
 # box is another object, so the policy loads
 SLEEPER = f"""
@@ -39,7 +40,7 @@ class Sleeper(OraclePolicy):
     def predict(self, obs):
         if obs.meta["ground_truth"]["object_id"] == "{SLEEPY}":
             try:
-                time.sleep(30.0)
+                time.sleep({HANG_S})
             except Exception:  # a policy's own handler must not swallow the time limit
                 pass
         return super().predict(obs)
@@ -107,11 +108,12 @@ def _check(records: dict[int, dict], oracle: dict[int, dict]) -> None:
         assert record["outcome"]["category"] == "policy_error", record["outcome"]
         assert record["outcome"]["measurements"]["policy_timeout_s"] == 0.5
         assert record["error"] == "policy.predict took longer than 0.5 s"
-        assert record["timings"]["policy"] < 10.0  # cut off, not slept through
+        assert record["timings"]["policy"] < HANG_S  # cut off, not slept through (a bound of logic, not of speed)
     for index in (1, 3):  # unaffected: exactly the oracle's attempts
         assert records[index]["outcome"] == oracle[index]["outcome"] and records[index]["error"] is None
 
 
+@pytest.mark.slow  # two runs of four attempts
 def test_a_hung_policy_is_a_policy_error_and_the_run_goes_on(hanging_run):
     _check(hanging_run(1), hanging_run(1, "oracle"))
 

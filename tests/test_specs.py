@@ -1,16 +1,14 @@
 """Specs that validate themselves: bad input fails fast, on one line naming the flag or field and the value.
 
-The command-line cases run `graspsim run` in a subprocess, as a user would: each must exit non-zero within
-5 s with exactly one line on stderr and leave no run directory behind.
+The command-line cases run `graspsim run` in this process (conftest's `cli`; tests/test_cli_mistakes.py runs a
+few in a fresh interpreter, as a user types them): each must exit non-zero with exactly one line on stderr, having
+done no work (conftest's `work`: no scene compiled, no attempt laid out) and left no run directory behind.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -33,17 +31,10 @@ from graspsim.scene.objects import load_object_set
 MISSPELLED_SET = 'name = "typo"\n[[objects]]\nid = "a"\nfamilly = "box"\nparams = { x = 0.02, y = 0.02, z = 0.02 }\n'
 
 
-def run_cli(args: list[str], out: Path) -> tuple[int, list[str], float]:
-    """`graspsim run --policy oracle ARGS --out OUT` in a fresh interpreter: exit code, stderr lines, seconds."""
-    t0 = time.perf_counter()
-    done = subprocess.run(
-        [sys.executable, "-m", "graspsim.cli", "run", "--policy", "oracle", *args, "--out", str(out), "--quiet"],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
-    seconds = time.perf_counter() - t0
-    return done.returncode, [line for line in done.stderr.splitlines() if line.strip()], seconds
+def run_cli(cli, args: list[str], out: Path) -> tuple[int, list[str]]:
+    """`graspsim run --policy oracle ARGS --out OUT`: exit code, stderr lines."""
+    ran = cli("run", "--policy", "oracle", *args, "--out", str(out), "--quiet")
+    return ran.code, ran.lines
 
 
 @pytest.mark.parametrize(
@@ -61,25 +52,25 @@ def run_cli(args: list[str], out: Path) -> tuple[int, list[str], float]:
         (["--layout", "clutter", "--clutter-count", "5-12"], "--clutter-count", "12", "only 9 objects"),
     ],
 )
-def test_bad_flag_fails_fast_on_one_line(tmp_path, args, flag, value, reason):
+def test_bad_flag_fails_fast_on_one_line(cli, work, tmp_path, args, flag, value, reason):
     out = tmp_path / "run"
-    code, lines, seconds = run_cli(args, out)
+    code, lines = run_cli(cli, args, out)
     assert code != 0
     assert len(lines) == 1, lines
     assert flag in lines[0] and value in lines[0] and reason in lines[0], lines[0]
-    assert seconds < 5.0, f"{seconds:.1f} s"
+    assert work.nothing, work  # refused before any work: no scene compiled, no attempt laid out
     assert not out.exists()
 
 
-def test_misspelled_object_set_key_fails_fast_naming_the_file_and_the_key(tmp_path):
+def test_misspelled_object_set_key_fails_fast_naming_the_file_and_the_key(cli, work, tmp_path):
     path = tmp_path / "typo.toml"
     path.write_text(MISSPELLED_SET)
     out = tmp_path / "run"
-    code, lines, seconds = run_cli(["--objects", str(path)], out)
+    code, lines = run_cli(cli, ["--objects", str(path)], out)
     assert code != 0
     assert len(lines) == 1, lines
     assert str(path) in lines[0] and "familly" in lines[0] and "'box'" in lines[0] and "family" in lines[0]
-    assert seconds < 5.0, f"{seconds:.1f} s"
+    assert work.nothing, work
     assert not out.exists()
 
 
