@@ -126,6 +126,7 @@ def test_the_labels_are_a_positive_and_a_negative_per_scene(real_dataset: Path) 
     assert verdicts == [[True, False]] * len(SCENES)
 
 
+@pytest.mark.slow  # the arm executes every label
 def test_the_arm_agrees_with_the_floating_labels(real_dataset: Path) -> None:
     calls: list[tuple[int, int]] = []
     result = label_agreement(
@@ -145,6 +146,7 @@ def test_the_arm_agrees_with_the_floating_labels(real_dataset: Path) -> None:
     json.dumps(result)  # the result is JSON as it is
 
 
+@pytest.mark.slow  # the arm executes labels
 def test_a_disagreement_is_reported_with_its_scene_and_grasp(real_dataset: Path) -> None:
     result = label_agreement(real_dataset, grasps=6, workers=1)
     rows = [dict(r) for r in result["rows"]]

@@ -46,6 +46,7 @@ def _positive(value: object) -> bool:
     return isinstance(value, (int, float)) and value > 0
 
 
+@pytest.mark.slow  # bench: a bench of three attempts
 def test_phases_has_every_phase_of_every_attempt(bench):
     phases = bench["phases"]
     assert phases["attempts"] == 3 and sum(phases["categories"].values()) == 3
@@ -60,6 +61,7 @@ def test_phases_has_every_phase_of_every_attempt(bench):
     assert _positive(phases["scene_build_s"]) and _positive(phases["attempts_per_s"])
 
 
+@pytest.mark.slow  # bench
 def test_floor_replays_the_same_phases_and_steps(bench):
     floor = bench["floor"]
     assert floor["replayed"] == 3 and floor["not_replayed"] == 0
@@ -104,6 +106,7 @@ def test_grasp_pose_round_trips_through_the_record():
     assert grasp_pose(pose.to_dict()).to_dict() == pose.to_dict()
 
 
+@pytest.mark.slow  # every camera preset rendered at two sizes
 def test_render_rows_cover_every_preset_at_both_sizes():
     render = measure_render(AttemptConfig(), seed=0, repeats=1)
     sizes = [(row["camera"], row["width"], row["height"]) for row in render["rows"]]
@@ -118,6 +121,7 @@ def test_render_rows_cover_every_preset_at_both_sizes():
         assert row["mount"] == CAMERAS[row["camera"]].mount  # each preset on its own mount
 
 
+@pytest.mark.slow  # a process pool
 def test_workers_start_and_scale_through_the_backend():
     workers = measure_workers(BenchRequest(AttemptConfig(), ORACLE, attempts=2, workers_max=2, workers_attempts=3))
     start = workers["start"]
@@ -137,6 +141,7 @@ def test_worker_counts_double_up_to_the_maximum():
     assert worker_counts(5) == [1, 2, 4, 5]
 
 
+@pytest.mark.slow  # a bench of the floor
 def test_skip_leaves_sections_out():
     assert parse_skip("render, workers") == {"render", "workers"}
     assert parse_skip(None) == frozenset()
@@ -148,6 +153,7 @@ def test_skip_leaves_sections_out():
     assert result["skipped"] == sorted(skip) and result["floor"]["replayed"] == 1
 
 
+@pytest.mark.slow  # bench
 def test_table_shows_each_measured_section(bench):
     table = format_bench(bench)
     assert "scene build" in table and "physics floor" in table and "machine:" in table

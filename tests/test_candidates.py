@@ -202,6 +202,7 @@ def floating() -> FloatingGripperRig:
     return FloatingGripperRig(AttemptConfig(), object_ids=list(LABELLED))
 
 
+@pytest.mark.slow  # floating-gripper trials
 def test_the_floating_trial_labels_candidates_success_and_turned_ones_failure(floating: FloatingGripperRig) -> None:
     """Measured: 9 of 9 sampled candidates lift (3 each on three primitives), 0 of 3 turned ones on the long
     box (120 mm along the turned closing line: the fingertips land on its top)."""

@@ -132,6 +132,7 @@ def test_help_shows_the_config_defaults(capsys):
     assert f"(default: {SceneConfig().target_rule})" in text and f"(default: {SensorConfig().camera})" in text
 
 
+@pytest.mark.slow  # an attempt rendered into a strip
 def test_show_writes_a_strip(tmp_path):
     out = tmp_path / "strip.png"
     assert main(["show", "--robot", "ec66", "--seed", "0", "--index", "1", "--out", str(out)]) == 0
@@ -172,6 +173,7 @@ def test_render_command(tmp_path, capsys):
     assert info.value.code == 2 and "--lights" in capsys.readouterr().err
 
 
+@pytest.mark.slow  # a clutter run
 def test_oracle_mask_flag_reaches_a_target_class_run(tmp_path):
     """`--oracle-mask` becomes the policy's oracle_mask argument; the class protocol records its class."""
     out = tmp_path / "boxes"

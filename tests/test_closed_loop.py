@@ -53,6 +53,7 @@ def _without_timings(record: dict) -> dict:
     return json.loads(json.dumps({k: v for k, v in record.items() if k != "timings"}))
 
 
+@pytest.mark.slow  # attempts
 def test_open_loop_is_the_default_and_records_nothing_new():
     """The default phases and record keys are open loop's; a closed-loop field set away from its default in open
     loop changes nothing in the record; run.json of an open-loop run records none of the new fields."""
@@ -77,6 +78,7 @@ def test_closed_loop_needs_the_wrist_camera():
     assert err.value.field == "mode" and "wrist" in str(err.value)
 
 
+@pytest.mark.slow  # a closed-loop attempt
 def test_closed_loop_grasps_a_still_object_and_records_its_predictions():
     """A still object: closed loop succeeds where open loop does, re-predicting at about the set rate."""
     rig, open_rig = _rig("primitives", "closed-loop"), _rig("primitives", "open-loop")
@@ -106,12 +108,14 @@ def test_a_long_latency_replans_less_often():
     assert loop["rate_hz"] < 1 / 0.35 + 0.1
 
 
+@pytest.mark.slow  # a closed-loop attempt, twice
 def test_closed_loop_repeats_itself_under_a_set_latency():
     rig = _rig("primitives", "closed-loop")
     first, second = run_attempt(rig, _oracle(), 0, 1), run_attempt(rig, _oracle(), 0, 1)
     assert _without_timings(first) == _without_timings(second)
 
 
+@pytest.mark.slow  # attempts open and closed loop
 def test_the_push_moves_the_target_and_only_closed_loop_follows():
     """A 6 cm push: the target slides about 6 cm in both modes alike (the same push), open loop misses it, closed
     loop grasps it; the push shifts no other draw (the scene is the same as without it)."""
@@ -162,6 +166,7 @@ def test_jump_filter_yaw_is_gated_apart_and_modulo_pi():
     assert yaws == ["jump", "confirmed"] and flt.target.yaw == pytest.approx(np.pi / 2)
 
 
+@pytest.mark.slow  # a closed-loop attempt
 def test_the_approach_keeps_the_camera_looking_down_and_stops_re_predicting_at_the_floor():
     """Through the closed-loop approach the TCP points straight down (the wrist camera's view stays the kind the
     networks learnt from; a joint-space move tilted it by up to 15 degrees), every re-render is made with the
@@ -257,6 +262,7 @@ def test_a_re_render_shows_the_desk_at_the_first_observations_scale():
     assert near_metres_per_px == pytest.approx(metres_per_px, rel=0.02)
 
 
+@pytest.mark.slow  # a pushed attempt
 def test_a_slide_does_not_spin_a_standing_glue_stick_up():
     """Attempt (0, 114) of household30 stands the glue stick (12 mm radius, 95 mm tall, 30-45 g) up; pushed 6 cm
     it wobbles, and a turning servo that fought the wobble spun it up to 484 m/s.  A slide has no turning servo."""
@@ -276,6 +282,7 @@ def test_of_several_grasps_the_one_nearest_the_target_is_followed():
     assert nearest_candidate([(0.12, 0.0, 0.05)], target, 0.04) == 0
 
 
+@pytest.mark.slow  # a closed-loop attempt
 def test_a_later_candidate_that_is_no_valid_grasp_is_left_out():
     """predict_world keeps the best grasp and every later valid one; a later item that is not a grasp, or a grasp
     outside the image, is dropped, and the re-prediction still stands."""

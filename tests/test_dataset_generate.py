@@ -31,6 +31,7 @@ def generated(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
+@pytest.mark.slow  # generated: a dataset generated
 def test_a_scene_holds_its_images_and_labelled_grasps(generated: Path) -> None:
     ds = Dataset.open(generated)
     assert ds.scenes() == [0, 1] and ds.lights == ("normal", "D")
@@ -51,6 +52,7 @@ def test_a_scene_holds_its_images_and_labelled_grasps(generated: Path) -> None:
             assert (window == labels["objects"][0]["instance"]).any(), g
 
 
+@pytest.mark.slow  # generated
 def test_scenes_are_the_rigs_attempts_and_depth_survives_the_png(generated: Path) -> None:
     """Scene i is attempt (seed, i): the stored depth is what the Rig observes (to the 0.1 mm unit)."""
     ds = Dataset.open(generated)
@@ -60,12 +62,14 @@ def test_scenes_are_the_rigs_attempts_and_depth_survives_the_png(generated: Path
     assert ds.labels(1)["target"] == Rig(CONFIG).reset(0, 1).target.object_id
 
 
+@pytest.mark.slow  # generated, and scenes generated again
 def test_labels_depend_on_the_scene_only(generated: Path) -> None:
     again = SceneLabeller(_request(scenes=2)).label(0, 1)[2]
     stored = Dataset.open(generated).labels(1)
     assert {**again, "timing": None} == {**stored, "timing": None}
 
 
+@pytest.mark.slow  # a dataset generated again
 def test_an_interrupted_run_resumes_and_a_different_one_is_refused(generated: Path, tmp_path: Path) -> None:
     out = tmp_path / "ds"
     out.mkdir()
@@ -109,6 +113,7 @@ def test_the_command_writes_a_dataset_and_refuses_a_bad_flag(tmp_path: Path, cap
         main([*args, "--light", "D", "--out", str(tmp_path / "c")])
 
 
+@pytest.mark.slow  # a clutter dataset generated
 def test_a_clutter_scene_labels_every_object_on_the_desk_in_the_whole_pile(tmp_path: Path) -> None:
     config = AttemptConfig(scene=SceneConfig(objects="primitives", layout="clutter", clutter_count=3, clutter_max=3))
     request = GenerateRequest(config, scenes=1, candidates=2, negatives=1)

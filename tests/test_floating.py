@@ -101,6 +101,7 @@ def test_labels_agree_with_the_arm_on_primitives(ec66_rig: Rig, floating: Floati
     assert all((arm == "success") == (fl == "success") for arm, fl in verdicts), verdicts
 
 
+@pytest.mark.slow  # household30 compiled, arm and floating gripper
 def test_labels_agree_with_the_arm_on_household30() -> None:
     config = AttemptConfig(scene=SceneConfig(objects="household30"))
     ids = [case[0] for case in _HOUSEHOLD]

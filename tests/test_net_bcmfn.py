@@ -54,6 +54,7 @@ def trained_pass():
     return net, {k: v.detach() for k, v in feats.items()}, [o.detach() for o in outputs]
 
 
+@pytest.mark.slow  # trained_pass: BCMFN forward and backward at 224
 def test_every_table1_feature_map_has_its_size(trained_pass):
     _, feats, _ = trained_pass
     assert set(feats) == set(TABLE1)  # no ff0: the fused stream starts at stage 1
@@ -62,6 +63,7 @@ def test_every_table1_feature_map_has_its_size(trained_pass):
         assert torch.isfinite(feats[name]).all(), name
 
 
+@pytest.mark.slow  # trained_pass
 def test_four_output_maps_match_the_input(trained_pass):
     _, _, outputs = trained_pass
     assert len(outputs) == 4
@@ -71,6 +73,7 @@ def test_four_output_maps_match_the_input(trained_pass):
         assert torch.isfinite(out).all()
 
 
+@pytest.mark.slow  # trained_pass
 def test_backward_reaches_both_stems_and_every_parameter(trained_pass):
     net, _, _ = trained_pass
     for stem in (net.stem_rgb, net.stem_depth):
@@ -238,6 +241,7 @@ def test_rejects_anything_but_rgbd():
     assert net.graspsim_input == "rgbd" and net.graspsim_size == 224
 
 
+@pytest.mark.slow  # scripting the whole network
 def test_torchscript_at_another_input_size():
     torch.manual_seed(3)
     net = BCMFN().eval()

@@ -149,6 +149,7 @@ def test_heads_map_to_the_documented_order():
 # ---- FPN segmenter ----------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow  # ResNet-50 FPN forward and backward at 224
 def test_fpn_resnet50_forward_backward_batch_of_two_at_224():
     torch.manual_seed(0)
     seg = FPNSegmenter(num_classes=5)

@@ -145,6 +145,7 @@ def test_intermediate_shapes(nets: dict[int, HMISR]) -> None:
     assert d1.shape == (1, 64, 56, 56) and d2.shape == (1, 32, 112, 112) and d3.shape == (1, 32, S + 1, S + 1)
 
 
+@pytest.mark.slow  # forward and backward at full size
 def test_forward_backward_batch2_reaches_first_layer() -> None:
     torch.manual_seed(1)
     net = HMISR(4).train()

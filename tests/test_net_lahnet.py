@@ -309,6 +309,7 @@ def test_parameter_counts_per_input_variant() -> None:
     assert n_params(LAHNet(4, use_kdlem=False)) == 6_843_872 - 23_572
 
 
+@pytest.mark.slow  # LAHNet forward and backward at 224
 def test_forward_backward_batch2_224_finite_gradients() -> None:
     torch.manual_seed(6)
     model = LAHNet(4).train()

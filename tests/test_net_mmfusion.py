@@ -66,6 +66,7 @@ def test_parameter_count_of_each_input_variant(channels, branches, head, total):
     assert (net.depth_branch is not None) == (channels in (1, 4))
 
 
+@pytest.mark.slow  # two VGG-16 branches, forward and backward at 224
 def test_rgbd_forward_backward_at_224_has_finite_gradients_in_both_branches():
     torch.manual_seed(0)
     net = MultimodalFusionNet(4).train()

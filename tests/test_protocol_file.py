@@ -228,6 +228,7 @@ def test_typed_flags_override_the_file_and_untyped_ones_do_not(tmp_path):
     assert caught.value.field == "--lift-height" and caught.value.source == "command line"
 
 
+@pytest.mark.slow  # a run, then its resume
 def test_run_writes_the_resolved_protocol_and_resumes(tmp_path, capsys):
     path = _write(tmp_path, TINY.replace('light = "B"', 'light = "normal"'))
     out = tmp_path / "run"

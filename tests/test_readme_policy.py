@@ -57,10 +57,12 @@ def test_fixed_camera_sees_desk_outside_the_robot(robot, camera):
     assert fractions["object"] > 0.0, fractions  # the attempt's object is in view, on the desk
 
 
+@pytest.mark.slow  # a 10-attempt run
 def test_naive_user_policy_grasps_primitives(tmp_path):
     assert _run_file_policy(REPO / "tests" / "naive_user_policy.py", tmp_path / "naive", 10) >= 8
 
 
+@pytest.mark.slow  # a run per depth-noise setting
 @pytest.mark.parametrize("depth_noise", ["on", "off"])
 def test_readme_example_policy_grasps_primitives(tmp_path, depth_noise):
     """With ideal depth the floor's readings no longer spread over many bins, so were the floor in view (the

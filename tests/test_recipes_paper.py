@@ -112,6 +112,7 @@ def lahnet_recipe():
     return recipes_paper.lahnet_recipe(ARCHITECTURES["lahnet"], "rgbd", "lahnet")
 
 
+@pytest.mark.slow  # LAHNet forward and backward
 def test_lahnet_loss_has_eq7_parts_and_its_alphas_are_trained_and_saved(lahnet_recipe):
     recipe = lahnet_recipe
     assert recipe.input_size == 224 and recipe.batch_size == 8 and recipe.needs == {"maps"}
@@ -125,11 +126,13 @@ def test_lahnet_loss_has_eq7_parts_and_its_alphas_are_trained_and_saved(lahnet_r
     assert all(p.grad is None for p in teacher.parameters()), "the frozen teacher must take no gradient"
 
 
+@pytest.mark.slow  # LAHNet forward and backward
 def test_lahnet_one_adam_step_lowers_the_loss(lahnet_recipe):
     before, after = step_lowers_loss(lahnet_recipe, map_batch(224, 4))
     assert after < before
 
 
+@pytest.mark.slow  # LAHNet forward and backward
 def test_lahnet_distils_from_its_teacher_stage(lahnet_recipe):
     """The loss's teacher is the stage-0 module itself: changing that module changes L_le."""
     recipe, batch = lahnet_recipe, map_batch(224, 4)
@@ -174,6 +177,7 @@ def test_lahnet_input_is_what_its_policy_feeds_at_inference(kind):
 # ---- DrGNet ------------------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow  # DrGNet forward and backward
 def test_drgnet_loss_is_mse_on_five_maps_and_one_step_lowers_it():
     recipe = recipes_paper.drgnet_recipe(ARCHITECTURES["drgnet"], "rgbd", "drgnet")
     assert recipe.needs == {"maps", "height"} and recipe.input_size == 300 and not recipe.trainable

@@ -188,6 +188,7 @@ def test_compare_pairs_runs_that_differ_in_how_they_execute_or_judge(pair, capsy
     assert "execution.grip_force_n" in out and "scoring.hold_s" in out
 
 
+@pytest.mark.slow  # a run, then its failures re-run
 def test_the_gallery_re_runs_real_failures_as_the_journal_says(tmp_path, capsys):
     run = tmp_path / "random"
     argv = ["run", "--policy", "random", "--objects", "primitives", "--attempts", "2", "--workers", "1"]

@@ -53,6 +53,7 @@ class ReversedBackend:
         yield from SerialBackend().map(request, list(reversed(indices)))
 
 
+@pytest.mark.slow  # the run again through another backend
 def test_outcomes_independent_of_the_backend_and_its_order(one_worker_run, tmp_path):
     backend = ReversedBackend()
     run_protocol(REQUEST, tmp_path / "reversed", backend=backend)
@@ -116,6 +117,7 @@ def test_summary_fields(one_worker_run):
         assert key in record, key
 
 
+@pytest.mark.slow  # a run, interrupted and resumed
 def test_interrupted_run_resumes_to_the_same_summary(one_worker_run, tmp_path):
     out = tmp_path / "resumed"
     out.mkdir()

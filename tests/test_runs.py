@@ -46,6 +46,7 @@ def full_run(tmp_path_factory) -> Path:
     return out
 
 
+@pytest.mark.slow  # a run, grown on resume
 def test_a_run_grown_on_resume_equals_the_run_in_one_go(full_run, tmp_path):
     """3 attempts, then the same run with 6: the first 3 are kept, 3 more run; all equals a 6-attempt run."""
     out = tmp_path / "grown"
@@ -170,6 +171,7 @@ def finished_run(tmp_path_factory) -> Path:
     return out
 
 
+@pytest.mark.slow  # finished_run: a run, then show re-runs an attempt
 def test_show_run_dir_reproduces_the_journal(finished_run, capsys):
     index = 2
     logged = read_journal(finished_run / "attempts.jsonl")[index]["outcome"]["category"]
@@ -180,6 +182,7 @@ def test_show_run_dir_reproduces_the_journal(finished_run, capsys):
     assert image.stat().st_size > 10_000
 
 
+@pytest.mark.slow  # finished_run
 def test_show_run_dir_refuses_flags_the_run_decides(finished_run, capsys):
     assert main(["show", str(finished_run), "--light", "D"]) == 2
     assert "--light 'D'" in capsys.readouterr().err
@@ -189,6 +192,7 @@ def test_show_run_dir_refuses_flags_the_run_decides(finished_run, capsys):
     assert "not a graspsim run directory" in capsys.readouterr().err  # its parent holds no run.json
 
 
+@pytest.mark.slow  # a run and show
 def test_show_out_may_be_a_folder(tmp_path):
     folder = tmp_path / "frames"
     assert main(["show", "--seed", "1", "--index", "0", "--out", str(folder)]) == 0

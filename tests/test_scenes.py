@@ -57,6 +57,7 @@ def test_clutter_objects_never_start_inside_one_another():
                 assert d.contact.dist[i] > -0.001, (seed, scene.model.body(b1).name, scene.model.body(b2).name)
 
 
+@pytest.mark.slow  # clutter scenes compiled and laid out
 def test_clutter_attempt_and_target_rule():
     config = AttemptConfig(scene=SceneConfig(objects="household30", layout="clutter", target_rule="class:box"))
     record = run_attempt(Rig(config), load_policy(PolicyRef("oracle")), 0, 0)
@@ -76,6 +77,7 @@ def test_per_attempt_randomisation_is_seeded():
     assert not np.array_equal(first[1], scene.model.mat_rgba)
 
 
+@pytest.mark.slow  # every mesh of three shipped sets: on a fresh cache, CoACD decomposes them (about 25 s)
 def test_every_family_is_in_a_shipped_set():
     used = {o.family for name in ("household30", "rlgd70", "blobs") for o in load_object_set(name)}
     assert set(FAMILIES) - used <= {"capsule"}
@@ -118,6 +120,7 @@ def test_a_tennis_ball_is_a_shell_and_a_full_can_keeps_its_mass_low():
     assert 0.9 * can.mass < can.fill_mass() < can.mass
 
 
+@pytest.mark.slow  # household30 compiled and laid out
 def test_masses_drawn_per_attempt_stay_in_the_real_range():
     scene = Scene(AttemptConfig(scene=SceneConfig(objects="household30")))
     k = [o.id for o in scene.objects].index("eraser")

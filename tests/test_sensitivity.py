@@ -78,6 +78,7 @@ def test_points_are_parsed_per_axis_and_refused_in_one_sentence():
             parse_points([text])
 
 
+@pytest.mark.slow  # a sweep over every axis, then its resume
 def test_a_small_sweep_writes_every_axis_and_resumes(tmp_path, capsys):
     out = tmp_path / "sens"
     argv = [

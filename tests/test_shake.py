@@ -74,6 +74,7 @@ def test_the_kinova_shakes_within_its_joint_speed_limits(kinova_rig):
     assert outcome.measurements["shake_hz"] == pytest.approx(trace.shake_hz, abs=1e-4)
 
 
+@pytest.mark.slow  # attempts at several masses, shaken and not
 def test_a_shake_fails_grasps_the_plain_lift_holds_and_never_saves_one(ec66_rig):
     """A heavier and heavier box, held 45 mm off its centre: somewhere the plain lift and hold still pass
     and the shake shakes it loose; nowhere does the shake pass where the plain lift fails."""

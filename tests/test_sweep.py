@@ -62,6 +62,7 @@ def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
+@pytest.mark.slow  # reference: a whole sweep
 def test_every_cell_runs_the_same_scenes(reference):
     """Attempt i is the same scene in every cell: seed, index, objects, target and placement read back from
     the cells' journals; only the light and the interferences differ, as the cell says."""
@@ -81,6 +82,7 @@ def test_every_cell_runs_the_same_scenes(reference):
     assert len(placements) == ATTEMPTS  # the attempts themselves differ: the pairing is not a constant scene
 
 
+@pytest.mark.slow  # reference
 def test_the_summary_is_the_cells_runs(reference):
     """sweep_summary.json: one row per cell, from the cell's own summary.json, with its Wilson interval."""
     summary = json.loads((reference / SWEEP_SUMMARY_FILE).read_text())
@@ -148,6 +150,7 @@ def _refused(argv: list[str], capsys: pytest.CaptureFixture[str]) -> str:
     return lines[0]
 
 
+@pytest.mark.slow  # reference
 def test_a_changed_sweep_is_refused_naming_what_differs(reference, tmp_path, capsys):
     out = tmp_path / "out"
     shutil.copytree(reference, out)
@@ -168,6 +171,7 @@ def test_a_changed_sweep_is_refused_naming_what_differs(reference, tmp_path, cap
     assert "--out" in line and "no sweep.json" in line and sorted(p.name for p in busy.iterdir()) == ["attempts.jsonl"]
 
 
+@pytest.mark.slow  # reference, then more cells
 def test_a_grown_sweep_keeps_every_cell_and_runs_the_rest(reference, tmp_path):
     out = tmp_path / "out"
     shutil.copytree(reference, out)
@@ -265,6 +269,7 @@ grip_force_n = 35
 """
 
 
+@pytest.mark.slow  # a sweep of every cell of a protocol's grid
 def test_a_protocol_file_gives_the_grid_and_typed_flags_override_it(tmp_path, capsys):
     """The file's lights, interference sets, seed, attempts and config make the cells; a flag typed over it
     replaces its field (and a bad one is refused naming the flag)."""

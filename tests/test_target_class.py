@@ -70,6 +70,7 @@ def test_the_observation_carries_the_class_the_mask_and_the_instance_classes(box
     assert np.median(obs.depth[obs.mask == box]) < table_depth - 0.01
 
 
+@pytest.mark.slow  # an attempt per case
 @pytest.mark.parametrize("index", TOUCHING_BOX_INDICES)
 def test_drgnet_with_the_oracle_mask_grasps_one_object_of_the_requested_class(box_rig, drgnet, index):
     scene = box_rig.scene

@@ -101,6 +101,7 @@ def test_class_touching_needs_a_class_target_rule():
         SceneConfig(layout="clutter", class_touching=True)
 
 
+@pytest.mark.slow  # piles laid out and settled
 def test_the_rest_of_the_pile_keeps_clear_of_every_footprint():
     """The layout alone, on the protocol's six objects: with the bottles together, every object on the desk is
     5 mm clear of the others' outlines, and fewer are dropped from above than with bounding circles."""
@@ -125,6 +126,7 @@ def test_the_rest_of_the_pile_keeps_clear_of_every_footprint():
     assert dropped[True] < dropped[False]
 
 
+@pytest.mark.slow  # piles laid out with and without the option
 def test_with_the_option_off_the_piles_are_drawn_as_before(drgnet_config):
     """The first objects of two piles against the values the layout gave before the option; then the same
     piles drawn again after a rig with the option on has run (nothing carries over)."""
@@ -144,6 +146,7 @@ def test_every_pile_holds_two_of_the_class_with_the_option():
     assert min(boxes[False]) == 1  # without it, the layout only makes sure of one
 
 
+@pytest.mark.slow  # piles laid out and settled
 @pytest.mark.parametrize("config_name", ["boxes", "drgnet"])
 def test_the_class_starts_side_by_side_never_overlapping(config_name, drgnet_config):
     """At the drawn poses (before settling) each object of the class is within the gap of another and overlaps
@@ -166,6 +169,7 @@ def test_the_class_starts_side_by_side_never_overlapping(config_name, drgnet_con
         assert 0.0 <= closest_pair_gap(rig, family) <= TOUCH_GAP_MAX_M + 1e-6
 
 
+@pytest.mark.slow  # piles settled
 @pytest.mark.parametrize("family", ["box", "bottle"])
 def test_the_class_settles_in_contact(family, drgnet_config):
     """After settling, the closest two of the class are under 1 mm apart in most piles with the option, and

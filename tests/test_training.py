@@ -249,6 +249,7 @@ def test_shipped_checkpoint_loads_through_the_policy_loader(trained_run: Path, d
     assert 0 <= grasp.u < W and 0 <= grasp.v < H
 
 
+@pytest.mark.slow  # two training runs
 def test_resumed_run_repeats_the_uninterrupted_one(dataset_dir: Path, tmp_path: Path) -> None:
     whole = train(_settings(dataset_dir, tmp_path / "whole"))
     assert whole["finished"] and whole["training"]["step"] == 4

@@ -49,6 +49,7 @@ def _read(path: Path) -> tuple[int, tuple[int, int]]:
         reader.close()
 
 
+@pytest.mark.slow  # two attempts per mount, filmed and not
 @pytest.mark.parametrize("mount", ["fixed", "wrist"])
 def test_filming_changes_no_physics(mount, tmp_path):
     """The same attempt with and without video capture: the same record (outcome, every measurement, the
@@ -70,6 +71,7 @@ def test_filming_changes_no_physics(mount, tmp_path):
     assert [name for name, _ in filmed.strip_frames][0] == "before" and filmed.policy_view is not None
 
 
+@pytest.mark.slow  # a run, its films, and show's
 def test_run_films_chosen_attempts_and_show_films_one(tmp_path, capsys):
     """`run --video 1` writes RUN_DIR/videos/attempt-SEED-INDEX-CATEGORY.mp4 readable with the expected frame
     count and size; running again keeps it; `show RUN_DIR --video` films the same attempt, as in the journal."""
