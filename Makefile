@@ -28,7 +28,7 @@ run: $(STAMP)
 	$(BIN)/graspsim run --policy ggcnn --robot ec66 --objects household30 --attempts 200 --seed 0 --workers 2 --out runs/default
 
 test: $(STAMP)
-	$(BIN)/ruff check graspsim policies tests experiments
+	$(BIN)/ruff check graspsim graspsim_policies tests experiments
 	$(BIN)/python -m pytest -q
 
 # after an upgrade meant to move the numbers: write the installed versions as the new constraints

@@ -22,7 +22,7 @@ from graspsim.registry import ENTRY_POINT_GROUP, registered_policies
 
 REPO = Path(__file__).resolve().parents[1]
 GRASPSIM_DIR = REPO / "graspsim"
-POLICIES_DIR = REPO / "policies"
+POLICIES_DIR = REPO / "graspsim_policies"
 # graspsim modules a policy may import: the package itself (names in __all__), and the public modules for
 # policy writers
 PUBLIC_MODULES = {
@@ -70,7 +70,7 @@ def test_no_graspsim_module_imports_policies():
         f"{path.relative_to(REPO)}:{line} imports {module}"
         for path, tree in _modules(GRASPSIM_DIR)
         for line, module, _ in _imports(tree)
-        if _top(module) == "policies"
+        if _top(module) == "graspsim_policies"
     ]
     assert not offenders, "\n".join(offenders)
 
@@ -91,16 +91,17 @@ def test_policies_import_only_the_public_graspsim_api():
 
 def test_the_architecture_test_sees_a_private_import():
     """The import checks above would catch the imports they forbid."""
-    tree = ast.parse("from graspsim.grasp import robust_depth\ndef f():\n    import policies.baselines\n")
+    tree = ast.parse("from graspsim.grasp import robust_depth\ndef f():\n    import graspsim_policies.baselines\n")
     found = {module for _, module, _ in _imports(tree)}
-    assert found == {"graspsim.grasp", "policies.baselines"}
+    assert found == {"graspsim.grasp", "graspsim_policies.baselines"}
     assert "graspsim.grasp" not in PUBLIC_MODULES
 
 
 def test_import_graspsim_loads_neither_torch_nor_mujoco():
     code = (
         "import sys, json, graspsim\n"
-        "print(json.dumps(sorted(m for m in sys.modules if m.split('.')[0] in ('torch', 'mujoco', 'policies'))))"
+        "tops = ('torch', 'mujoco', 'graspsim_policies');"
+        "print(json.dumps(sorted(m for m in sys.modules if m.split('.')[0] in tops)))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=REPO)
     assert json.loads(out.stdout) == []
@@ -136,7 +137,7 @@ PARAMETERS = {
 
 def test_the_builtin_entry_point_is_installed():
     points = {e.name: e.value for e in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP)}
-    assert points.get("builtin") == "policies.registry:entries"
+    assert points.get("builtin") == "graspsim_policies.registry:entries"
     assert {"oracle", "random", "heuristic", *PARAMETERS} <= set(registered_policies())
 
 
@@ -162,7 +163,7 @@ def test_parameters_are_counted_on_the_meta_device(monkeypatch):
     """Counting builds every module on torch's meta device: shapes only, no weights allocated."""
     import torch
 
-    from policies.networks import factories
+    from graspsim_policies.networks import factories
 
     devices = set()
     numel = factories._numel

@@ -12,8 +12,8 @@ import torch
 from graspsim import checkpoint as codec
 from graspsim.errors import PolicyError
 from graspsim.registry import policy_entry
-from policies.networks.factories import build_network
-from policies.registry import ARCHITECTURES
+from graspsim_policies.networks.factories import build_network
+from graspsim_policies.registry import ARCHITECTURES
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")  # tests/conftest.py
 

@@ -180,7 +180,7 @@ def test_oracle_mask_flag_reaches_a_target_class_run(tmp_path):
     args = [
         "run",
         "--policy",
-        "policies.networks.factories:untrained_policy",
+        "graspsim_policies.networks.factories:untrained_policy",
         "--policy-arg",
         "name=drgnet",
         "--oracle-mask",
@@ -205,7 +205,7 @@ def test_oracle_mask_flag_reaches_a_target_class_run(tmp_path):
 
 
 def test_oracle_mask_on_a_map_network_is_refused(capsys):
-    args = ["run", "--policy", "policies.networks.factories:untrained_policy", "--policy-arg", "name=hmisr"]
+    args = ["run", "--policy", "graspsim_policies.networks.factories:untrained_policy", "--policy-arg", "name=hmisr"]
     assert main([*args, "--oracle-mask", "--attempts", "1", "--quiet"]) != 0
     assert "oracle-mask" in capsys.readouterr().err
 

@@ -36,9 +36,9 @@ def _run(command: list[str], cwd: Path, timeout: float = 600) -> subprocess.Comp
 
 
 def _borrowed_libraries(folder: Path) -> Path:
-    """This venv's site-packages as links, less graspsim's own editable install and its `policies` package."""
+    """This venv's site-packages as links, less graspsim's own editable install (graspsim, graspsim_policies)."""
     folder.mkdir()
-    own = ("graspsim", "__editable__", "policies", "_graspsim", "__pycache__")
+    own = ("graspsim", "__editable__", "_graspsim", "__pycache__")
     for entry in Path(sysconfig.get_paths()["purelib"]).iterdir():
         if not entry.name.startswith(own) and not entry.name.endswith(".pth"):
             (folder / entry.name).symlink_to(entry)
@@ -67,16 +67,16 @@ def installed(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_the_wheel_carries_every_shipped_file_and_imports_from_the_venv(installed, tmp_path):
     probe = (
-        "import graspsim, policies, json; from graspsim import paths;"
+        "import graspsim, graspsim_policies, json; from graspsim import paths;"
         "from graspsim.protocol.protocol_file import shipped_protocols; from graspsim.scene.objects import sets;"
-        "print(json.dumps({'graspsim': graspsim.__file__, 'policies': policies.__file__,"
+        "print(json.dumps({'graspsim': graspsim.__file__, 'graspsim_policies': graspsim_policies.__file__,"
         "'assets': str(paths.ASSETS_DIR),"
         "'protocols': shipped_protocols(), 'object_sets': sets.available_sets(),"
         "'weights': sorted(p.name for p in paths.WEIGHTS_DIR.glob('*.pt'))}))"
     )
     found = json.loads(_run([str(installed / "python"), "-c", probe], tmp_path).stdout)
     venv = installed.parent
-    for key in ("graspsim", "policies", "assets"):
+    for key in ("graspsim", "graspsim_policies", "assets"):
         assert Path(found[key]).is_relative_to(venv) and not Path(found[key]).is_relative_to(REPO), found
     assert found["protocols"] == sorted(p.stem for p in (REPO / "graspsim/assets/protocols").glob("*.toml"))
     assert found["object_sets"] == sorted(p.stem for p in (REPO / "graspsim/assets/object_sets").glob("*.toml"))

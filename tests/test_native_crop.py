@@ -242,8 +242,8 @@ def test_a_built_in_map_network_takes_crop_native() -> None:
 
 
 def test_a_checkpoint_says_its_crop_and_the_policy_arg_wins(tmp_path: Path) -> None:
-    from policies.networks.factories import build_network, load_network_policy
-    from policies.registry import ARCHITECTURES
+    from graspsim_policies.networks.factories import build_network, load_network_policy
+    from graspsim_policies.registry import ARCHITECTURES
 
     arch = ARCHITECTURES["ggcnn"]
     path = tmp_path / "ggcnn.pt"
@@ -258,8 +258,8 @@ def test_a_checkpoint_says_its_crop_and_the_policy_arg_wins(tmp_path: Path) -> N
 
 
 def test_the_grid_and_target_adapters_take_the_crop() -> None:
-    from policies.mmfusion_policy import GridRegressionPolicy
-    from policies.target_selection import target_crop
+    from graspsim_policies.mmfusion_policy import GridRegressionPolicy
+    from graspsim_policies.target_selection import target_crop
 
     assert GridRegressionPolicy(torch.nn.Identity(), "depth", 224, crop="native").crop == "native"
     with pytest.raises(ValueError, match="got 'centre'"):

@@ -9,7 +9,7 @@ import pytest
 import torch
 from torch import nn
 
-from policies.networks.bcmfn import (
+from graspsim_policies.networks.bcmfn import (
     BCMFN,
     IRFFN,
     ChannelInteraction,

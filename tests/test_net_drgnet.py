@@ -9,9 +9,18 @@ from scipy import ndimage
 
 from graspsim.grasp import WIDTH_UNIT_PX
 from graspsim.sensors.observation import Observation
-from policies.networks.drgnet import CRPLW, FULW, RCULW, DrGNet, SeparableConv, SpatialSE, multi_scale, scaled_sizes
-from policies.networks.fpn_seg import IMAGENET_MEAN, IMAGENET_STD, FPNSegmenter
-from policies.target_selection import (
+from graspsim_policies.networks.drgnet import (
+    CRPLW,
+    FULW,
+    RCULW,
+    DrGNet,
+    SeparableConv,
+    SpatialSE,
+    multi_scale,
+    scaled_sizes,
+)
+from graspsim_policies.networks.fpn_seg import IMAGENET_MEAN, IMAGENET_STD, FPNSegmenter
+from graspsim_policies.target_selection import (
     TargetConfig,
     TargetGraspPolicy,
     background_depth,

@@ -6,7 +6,7 @@ import pytest
 import torch
 from torch import nn
 
-from policies.networks.hmisr import (
+from graspsim_policies.networks.hmisr import (
     HMISR,
     TABLE3_TOTALS,
     TABLE4_RGBD,

@@ -9,7 +9,7 @@ import pytest
 import torch
 from torch.nn import functional
 
-from policies.networks.iat import (
+from graspsim_policies.networks.iat import (
     GATE_THRESHOLD,
     IATTeacher,
     IlluminationGate,
@@ -18,7 +18,7 @@ from policies.networks.iat import (
     brightness,
     count_macs,
 )
-from policies.networks.lahnet import (
+from graspsim_policies.networks.lahnet import (
     ATCM,
     CSA,
     LAHNet,
@@ -194,7 +194,7 @@ def test_liteiat_counts_against_table6() -> None:
     macs = count_macs(student, torch.rand(1, 3, 224, 224))
     assert macs == 161_165_952
     # Table 6: 22.58 K parameters (24.8 % of IAT) and 0.13 G (11.8 %); this reading is 4.4 % above in
-    # parameters (25.9 %) and at 14.7 % of the teacher's MACs (see policies/networks/iat.py)
+    # parameters (25.9 %) and at 14.7 % of the teacher's MACs (see graspsim_policies/networks/iat.py)
     assert abs(n_params(student) / 22_580 - 1) < 0.05
     assert round(n_params(student) / 91_154, 3) == 0.259
     assert round(macs / 1_096_012_416, 3) == 0.147

@@ -11,8 +11,8 @@ import torch
 from torch import nn
 
 from graspsim.sensors.observation import Observation
-from policies.mmfusion_policy import GridRegressionPolicy
-from policies.networks.mmfusion import (
+from graspsim_policies.mmfusion_policy import GridRegressionPolicy
+from graspsim_policies.networks.mmfusion import (
     WELSCH_ALPHA,
     MultimodalFusionNet,
     VGG16Features,

@@ -12,7 +12,7 @@ from graspsim.map_adapter import WIDTH_UNIT_PX, MapNetworkPolicy, decode_maps, f
 from graspsim.policy import PolicyRef, load_policy, policy_needs
 from graspsim.protocol import run_attempt
 from graspsim.registry import registered_policies
-from policies.networks import GGCNN, GGCNN2, GRConvNet
+from graspsim_policies.networks import GGCNN, GGCNN2, GRConvNet
 
 
 @pytest.mark.parametrize(

@@ -261,7 +261,7 @@ def test_a_prediction_whose_fields_are_tensors_is_refused():
 
 
 def test_a_torch_export_program_and_a_torchscript_module_predict_the_same(tmp_path, ec66_rig):
-    from policies.networks import GGCNN2
+    from graspsim_policies.networks import GGCNN2
 
     torch.manual_seed(0)
     net = GGCNN2(1).eval()

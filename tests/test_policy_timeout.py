@@ -33,7 +33,7 @@ HANG_S = 30.0  # how long the sleeper sleeps: 60 times the limit
 SLEEPER = f"""
 import time
 
-from policies.baselines import OraclePolicy
+from graspsim_policies.baselines import OraclePolicy
 
 
 class Sleeper(OraclePolicy):

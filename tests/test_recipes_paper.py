@@ -1,4 +1,4 @@
-"""The training recipes of LAH-Net, DrGNet, the grid regressor and BCMFN (policies.networks.recipes_paper).
+"""The training recipes of LAH-Net, DrGNet, the grid regressor and BCMFN (graspsim_policies.networks.recipes_paper).
 
 Each recipe's loss runs on a hand-built two-sample batch of the training contract: a finite scalar with its
 named parts, gradients on the network's parameters, and for the small networks one optimiser step that lowers
@@ -16,11 +16,11 @@ import torch
 from graspsim import Observation
 from graspsim.dataset.targets import grasp_maps
 from graspsim.rectangles import GraspRectangle
-from policies.networks import recipes_paper
-from policies.networks.factories import untrained_network_policy
-from policies.networks.iat import IATTeacher
-from policies.registry import ARCHITECTURES
-from policies.target_selection import TargetGraspPolicy
+from graspsim_policies.networks import recipes_paper
+from graspsim_policies.networks.factories import untrained_network_policy
+from graspsim_policies.networks.iat import IATTeacher
+from graspsim_policies.registry import ARCHITECTURES
+from graspsim_policies.target_selection import TargetGraspPolicy
 
 TARGET_INSTANCE = 3
 LABELS = {
@@ -306,7 +306,7 @@ def test_the_trainer_may_set_bcmfn_epoch_length():
     ],
 )
 def test_each_policy_is_trained_by_its_paper_recipe(policy, function):
-    from policies.networks.recipes import RECIPES
+    from graspsim_policies.networks.recipes import RECIPES
 
     assert RECIPES[ARCHITECTURES[policy].name] is getattr(recipes_paper, function)
 

@@ -16,8 +16,8 @@ from graspsim.map_adapter import prepare_input
 from graspsim.policy import PolicyRef, load_policy
 from graspsim.registry import registered_policies
 from graspsim.sensors.observation import Light
-from policies.networks.factories import build_network, build_segmenter, untrained_policy
-from policies.registry import ARCHITECTURES
+from graspsim_policies.networks.factories import build_network, build_segmenter, untrained_policy
+from graspsim_policies.registry import ARCHITECTURES
 
 HMISR = "Grasp Detection with Hierarchical Multi-Scale Feature Fusion and Inverted Shuffle Residual"
 SEED_NETWORKS = {

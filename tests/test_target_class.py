@@ -30,7 +30,9 @@ def box_rig() -> Rig:
 @pytest.fixture(scope="module")
 def drgnet():
     """DrGNet (untrained) behind the renderer's segmentation: it declares the mask and the target class."""
-    ref = PolicyRef("policies.networks.factories:untrained_policy", (("name", "drgnet"), ("oracle_mask", True)))
+    ref = PolicyRef(
+        "graspsim_policies.networks.factories:untrained_policy", (("name", "drgnet"), ("oracle_mask", True))
+    )
     policy = load_policy(ref)
     assert {"mask", "target_class"} <= policy_needs(policy)
     return policy

@@ -351,7 +351,7 @@ def test_a_resume_past_a_finished_stage_loads_its_trained_weights(
 
 
 def test_the_trainer_tells_an_epoch_aware_optimiser_its_epoch_also_on_resume(dataset_dir: Path, tmp_path: Path) -> None:
-    from policies.networks.recipes_paper import BCMFN_JACQUARD_STEPS_PER_EPOCH, WarmupStepAdamW
+    from graspsim_policies.networks.recipes_paper import BCMFN_JACQUARD_STEPS_PER_EPOCH, WarmupStepAdamW
 
     def make_recipe() -> TrainingRecipe:
         module = torch.nn.Conv2d(1, 4, 3, padding=1)
@@ -525,7 +525,7 @@ def test_angle_and_width_count_only_where_a_grasp_is_labelled() -> None:
     changing them inside does, and Q counts everywhere; the reference rule ("everywhere") counts all pixels."""
     import torch
 
-    from policies.networks.recipes import map_loss
+    from graspsim_policies.networks.recipes import map_loss
 
     maps = torch.zeros(1, 4, 8, 8)
     maps[:, 0, 2:4, 2:4], maps[:, 1], maps[:, 3, 2:4, 2:4] = 1.0, 1.0, 0.3

@@ -1,6 +1,6 @@
 """`graspsim sensitivity`: the benchmark's own calibration curves.
 
-The ground-truth grasp (`oracle-spoiled`, policies/baselines.py) is spoiled on purpose by a known amount along
+The ground-truth grasp (`oracle-spoiled`, graspsim_policies/baselines.py) is spoiled on purpose by a known amount along
 one axis at a time (rotation, centre shift in a direction drawn from the attempt's seed, opening too narrow or
 too wide), N attempts per point.  The curves say how the score responds to the kind of error a network
 makes: how far off a grasp may be and still count, and so what a difference between two success rates means.

@@ -4,9 +4,9 @@ Every architecture here has forward(x) -> (q, cos2θ, sin2θ, width), each [B, 1
 DESIGN.md section 3, so the shared map adapter (graspsim.map_adapter) feeds and decodes all of them.
 """
 
-from policies.networks.ggcnn import GGCNN
-from policies.networks.ggcnn2 import GGCNN2
-from policies.networks.grconvnet import GRConvNet
+from graspsim_policies.networks.ggcnn import GGCNN
+from graspsim_policies.networks.ggcnn2 import GGCNN2
+from graspsim_policies.networks.grconvnet import GRConvNet
 
 INPUT_CHANNELS = {"depth": 1, "rgb": 3, "rgbd": 4}
 

@@ -1,12 +1,12 @@
 """graspsim's built-in policies, in one table: one row per policy, registered through the entry point
-`builtin = "policies.registry:entries"` of the `graspsim.policies` group (pyproject.toml).
+`builtin = "graspsim_policies.registry:entries"` of the `graspsim.policies` group (pyproject.toml).
 
 A row (graspsim.registry.PolicyEntry) gives the policy's name, its factory, the paper it comes from (authors,
 title, venue and year, as the paper's own text gives them), what it sees, and for a network its architecture,
 adapter, checkpoint (graspsim/assets/weights/NAME.pt) and parameter count.  The architectures are the `ARCHITECTURES`
 table below: the network class, the input side its paper uses, the adapter that feeds it and the input kinds
 it accepts.  A new network is one Architecture and one `_network(...)` row here and its module in
-policies/networks/; nothing in graspsim changes.
+graspsim_policies/networks/; nothing in graspsim changes.
 
 Importing this module imports no torch: the network factories are imported when a network is built, and the
 parameter counts are computed on torch's meta device when asked, so listing policies allocates no weights.
@@ -20,8 +20,8 @@ from typing import Any
 
 from graspsim import Paper, PolicyEntry
 from graspsim.toolkit import checkpoint_path, gripper_max_opening_m
-from policies.baselines import OraclePolicy, RandomPolicy, SpoiledOraclePolicy
-from policies.heuristic import PrincipalAxisPolicy
+from graspsim_policies.baselines import OraclePolicy, RandomPolicy, SpoiledOraclePolicy
+from graspsim_policies.heuristic import PrincipalAxisPolicy
 
 GGCNN_PAPER = Paper(
     "Closing the Loop for Robotic Grasping: A Real-time, Generative Grasp Synthesis Approach",
@@ -58,8 +58,8 @@ class Architecture:
     """A network class, the input side its paper uses, the adapter that feeds it and the inputs it accepts.
 
     adapter: `map` (per-pixel Q / cos 2θ / sin 2θ / width maps, graspsim.map_adapter), `grid` (a 7 x 7 grid of
-    rectangles, policies.mmfusion_policy) or `target` (segment, isolate one instance, mask, then a map network,
-    policies.target_selection).
+    rectangles, graspsim_policies.mmfusion_policy) or `target` (segment, isolate one instance, mask, then a map network,
+    graspsim_policies.target_selection).
     """
 
     name: str
@@ -82,20 +82,29 @@ ARCHITECTURES: dict[str, Architecture] = {
     a.name: a
     for a in (
         # both GG-CNNs at GG-CNN's 300 px crop, GR-ConvNet at its 224 px
-        Architecture("ggcnn", "policies.networks.ggcnn:GGCNN", 300, "map", _MAP_INPUTS, GGCNN_PAPER),
-        Architecture("ggcnn2", "policies.networks.ggcnn2:GGCNN2", 300, "map", _MAP_INPUTS, GGCNN2_PAPER),
-        Architecture("grconvnet", "policies.networks.grconvnet:GRConvNet", 224, "map", _MAP_INPUTS, GRCONVNET_PAPER),
-        Architecture("hmisr", "policies.networks.hmisr:HMISR", 224, "map", _MAP_INPUTS, HMISR_PAPER),
-        Architecture("bcmfn", "policies.networks.bcmfn:BCMFN", 224, "map", ("rgbd",), BCMFN_PAPER),
+        Architecture("ggcnn", "graspsim_policies.networks.ggcnn:GGCNN", 300, "map", _MAP_INPUTS, GGCNN_PAPER),
+        Architecture("ggcnn2", "graspsim_policies.networks.ggcnn2:GGCNN2", 300, "map", _MAP_INPUTS, GGCNN2_PAPER),
         Architecture(
-            "mmfusion", "policies.networks.mmfusion:MultimodalFusionNet", 224, "grid", _MAP_INPUTS, MMFUSION_PAPER
+            "grconvnet", "graspsim_policies.networks.grconvnet:GRConvNet", 224, "map", _MAP_INPUTS, GRCONVNET_PAPER
+        ),
+        Architecture("hmisr", "graspsim_policies.networks.hmisr:HMISR", 224, "map", _MAP_INPUTS, HMISR_PAPER),
+        Architecture("bcmfn", "graspsim_policies.networks.bcmfn:BCMFN", 224, "map", ("rgbd",), BCMFN_PAPER),
+        Architecture(
+            "mmfusion",
+            "graspsim_policies.networks.mmfusion:MultimodalFusionNet",
+            224,
+            "grid",
+            _MAP_INPUTS,
+            MMFUSION_PAPER,
         ),
         # DrGNet sees depth + grayscale (its paper's sec. II-B) at the Cornell crop, 300 px (divisible by 12)
-        Architecture("drgnet", "policies.networks.drgnet:DrGNet", 300, "target", ("rgbd",), DRGNET_PAPER, {"rgbd": 2}),
+        Architecture(
+            "drgnet", "graspsim_policies.networks.drgnet:DrGNet", 300, "target", ("rgbd",), DRGNET_PAPER, {"rgbd": 2}
+        ),
         # LAH-Net's illumination gate needs the scene's brightness: it takes RGB uncentred (its paper's sec. 3.3)
         Architecture(
             "lahnet",
-            "policies.networks.lahnet:LAHNet",
+            "graspsim_policies.networks.lahnet:LAHNet",
             224,
             "map",
             ("rgb", "rgbd"),
@@ -107,14 +116,15 @@ ARCHITECTURES: dict[str, Architecture] = {
 
 
 def _from_factories(function: str, *args: Any) -> Callable[..., Any]:
-    """policies.networks.factories.<function>(*args, **kwargs), imported at the first call (it imports torch)."""
+    """graspsim_policies.networks.factories.<function>(*args, **kwargs), imported at the first call (it imports
+    torch)."""
 
     def call(**kwargs: Any) -> Any:
-        from policies.networks import factories
+        from graspsim_policies.networks import factories
 
         return getattr(factories, function)(*args, **kwargs)
 
-    call.__qualname__ = f"policies.networks.factories.{function}"
+    call.__qualname__ = f"graspsim_policies.networks.factories.{function}"
     return call
 
 

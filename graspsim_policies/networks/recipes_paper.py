@@ -10,7 +10,7 @@ each recipe says what its paper specifies and, where the paper is silent, what g
   Image Enhancement and Exposure Correction", BMVC 2022); none can be downloaded here, so a first stage trains
   it on the dataset's paired images, low light in, normal light as the target.
 - DrGNet (A Grasping CNN with Image Segmentation for Mobile Manipulating Robot, Sec. II-B): MSE on its five
-  maps, fed the target object's masked depth and grayscale exactly as policies.target_selection builds them;
+  maps, fed the target object's masked depth and grayscale exactly as graspsim_policies.target_selection builds them;
   its maps are drawn from the target's positive grasps alone (in clutter the others lie on masked pixels).
 - Grid regressor (Robust Robot Grasp Detection in Multimodal Fusion, Sec. 3.2 and 4.2): Eq. (1), a softmax
   loss on every cell plus the Welsch regression loss (alpha 2.9846, lambda 1) on positive cells; SGD.
@@ -56,7 +56,7 @@ from graspsim.map_adapter import Crop, normalise_depth, normalise_rgb
 
 if TYPE_CHECKING:
     from graspsim import Observation, TrainingRecipe
-    from policies.registry import Architecture
+    from graspsim_policies.registry import Architecture
 
 LAHNET_LR = 1e-4
 LAHNET_BATCH = 8
@@ -84,7 +84,7 @@ def _recipe(**fields: Any) -> TrainingRecipe:
 
 def _build(arch: Architecture, input_kind: str) -> torch.nn.Module:
     """The architecture's fresh module, as its policy builds it (factories imports this module lazily)."""
-    from policies.networks import factories
+    from graspsim_policies.networks import factories
 
     return factories.build_network(arch, input_kind)
 
@@ -98,7 +98,8 @@ def _map_targets(batch: dict) -> list[torch.Tensor]:
 def free_outside_grasps(preds: Sequence[torch.Tensor], targets: Sequence[torch.Tensor]) -> tuple[torch.Tensor, ...]:
     """The predictions with every map after Q (the angle, width and height maps) set to its target wherever no
     grasp is labelled (target Q = 0): a per-pixel loss then counts those maps only where a grasp is, still
-    averaged over every pixel (graspsim's training rule for all map networks, policies.networks.recipes.map_loss)."""
+    averaged over every pixel (graspsim's training rule for all map networks:
+    graspsim_policies.networks.recipes.map_loss)."""
     where = targets[0] > 0
     return (preds[0], *(torch.where(where, p, t.to(p)) for p, t in zip(preds[1:], targets[1:], strict=True)))
 
@@ -139,7 +140,7 @@ def iat_teacher_recipe(
 
     x and "reference" are the RGB alone, in [0, 1], the levels LAH-Net gives its enhancers.
     """
-    from policies.networks.iat import IATTeacher
+    from graspsim_policies.networks.iat import IATTeacher
 
     teacher = IATTeacher()
 
@@ -172,7 +173,7 @@ def lahnet_recipe(
 ) -> TrainingRecipe:
     """LAH-Net, Eq. (7)-(9): the IAT teacher is trained first (stage 0, the same module object this loss
     holds, so the trainer must train or load it in place), then frozen inside this loss."""
-    from policies.networks.lahnet import LAHNetLoss
+    from graspsim_policies.networks.lahnet import LAHNetLoss
 
     module = _build(arch, input_kind)
     if module.rgb_centred:
@@ -247,7 +248,7 @@ def drgnet_input(obs: Observation, crop: Crop, context: dict) -> np.ndarray:
     given by the stored instance mask instead of segmentation and K-means.  ValueError when no pixel of the
     target lies in the crop (augmentation turned or shifted it out): the trainer then draws the sample again.
     At inference TargetGraspPolicy moves its crop onto such a target; a training sample has fixed targets."""
-    from policies.target_selection import TargetConfig, masked_images, network_input
+    from graspsim_policies.target_selection import TargetConfig, masked_images, network_input
 
     config = TargetConfig()
     mask = target_instance_mask(obs, context)
@@ -292,7 +293,7 @@ def drgnet_recipe(
 
 def grid_targets(rectangles: list, size: int) -> torch.Tensor:
     """(B, 7, G, G) encode_targets grids of each sample's rectangles (network pixels, x along columns)."""
-    from policies.networks.mmfusion import encode_targets
+    from graspsim_policies.networks.mmfusion import encode_targets
 
     return torch.stack(
         [encode_targets([(r.u, r.v, r.width, r.height, r.angle) for r in rects], size) for rects in rectangles]
@@ -303,7 +304,7 @@ def mmfusion_recipe(
     arch: Architecture, input_kind: str, name: str, *, lr: float = MMFUSION_LR, batch_size: int = 8
 ) -> TrainingRecipe:
     """Eq. (1) with the Welsch loss of Eq. (4)-(5) on the 7 x 7 grid; SGD (Sec. 4.2)."""
-    from policies.networks.mmfusion import WELSCH_ALPHA, welsch_loss
+    from graspsim_policies.networks.mmfusion import WELSCH_ALPHA, welsch_loss
 
     module = _build(arch, input_kind)
     size = int(arch.size)

@@ -1,5 +1,5 @@
 """LAH-Net, of "LAH-Net: A Low-Light Aware Hybrid Network for Robotic Manipulation" (Sec. 3; enhancers in
-policies.networks.iat).
+graspsim_policies.networks.iat).
 
 RGB, enhanced by KDLEM's LiteIAT student when the illumination gate finds the frame dark (Sec. 3.1, 3.3), and
 depth go through two stems of two 3x3 convolutions whose outputs are added; three CBR residual blocks
@@ -57,7 +57,7 @@ import torch
 from torch import nn
 from torch.nn import functional
 
-from policies.networks.iat import GATE_THRESHOLD, IATTeacher, IlluminationGate, LiteIAT
+from graspsim_policies.networks.iat import GATE_THRESHOLD, IATTeacher, IlluminationGate, LiteIAT
 
 INPUT_KINDS = {1: "depth", 3: "rgb", 4: "rgbd"}
 

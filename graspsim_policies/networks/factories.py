@@ -1,4 +1,4 @@
-"""Building the built-in networks (policies.registry.ARCHITECTURES): the module, its adapter, its checkpoint.
+"""Building the built-in networks (graspsim_policies.registry.ARCHITECTURES): the module, its adapter, its checkpoint.
 
 A network policy without trained weights would only emit noise, so a built-in network refuses to run until
 its checkpoint exists (graspsim/assets/weights/NAME.pt, where trained checkpoints will be shipped, or --policy-arg
@@ -8,8 +8,8 @@ checkpoint of another architecture or input kind than its policy's row is refuse
 the policy sees.
 
 Three adapters turn a module into a policy: `map` (per-pixel maps, graspsim.map_adapter), `grid` (the
-multimodal-fusion network's 7 x 7 grid of rectangles, policies.mmfusion_policy) and `target` (the
-segment-isolate-mask pipeline around DrGNet, policies.target_selection).
+multimodal-fusion network's 7 x 7 grid of rectangles, graspsim_policies.mmfusion_policy) and `target` (the
+segment-isolate-mask pipeline around DrGNet, graspsim_policies.target_selection).
 """
 
 from __future__ import annotations
@@ -23,10 +23,10 @@ import torch
 
 from graspsim.errors import PolicyError
 from graspsim.registry import policy_entry
-from policies.networks import INPUT_CHANNELS
+from graspsim_policies.networks import INPUT_CHANNELS
 
 if TYPE_CHECKING:
-    from policies.registry import Architecture
+    from graspsim_policies.registry import Architecture
 
 
 def build_network(arch: Architecture, input_kind: str) -> torch.nn.Module:
@@ -40,8 +40,8 @@ def build_network(arch: Architecture, input_kind: str) -> torch.nn.Module:
 
 def build_segmenter(classes: Sequence[str] | None = None) -> torch.nn.Module:
     """The target-class segmenter over `classes` (default: background, then every object family)."""
-    from policies.networks.fpn_seg import FPNSegmenter
-    from policies.target_selection import default_classes
+    from graspsim_policies.networks.fpn_seg import FPNSegmenter
+    from graspsim_policies.target_selection import default_classes
 
     return FPNSegmenter(len(classes if classes is not None else default_classes()))
 
@@ -88,10 +88,10 @@ def wrap_network(
     if arch.adapter == "map":
         return MapNetworkPolicy(module, input_kind, size, name=name, top_k=top_k, crop=crop, crop_source=crop_source)
     if arch.adapter == "grid":
-        from policies.mmfusion_policy import GridRegressionPolicy
+        from graspsim_policies.mmfusion_policy import GridRegressionPolicy
 
         return GridRegressionPolicy(module, input_kind, size, name=name, top_k=top_k, crop=crop, **(adapter_args or {}))
-    from policies.target_selection import TargetGraspPolicy
+    from graspsim_policies.target_selection import TargetGraspPolicy
 
     return TargetGraspPolicy(
         module,
@@ -229,7 +229,7 @@ def _crop_choice(crop: str | None, payload: dict[str, Any], path: Path) -> dict[
 
 def training_recipe(arch: Architecture, input_kind: str, name: str, **kwargs: Any) -> Any:
     """How `graspsim train` trains the policy `name`'s network: a graspsim.registry.TrainingRecipe from
-    policies/networks/recipes.py, chosen by the architecture's name."""
-    from policies.networks.recipes import recipe_for
+    graspsim_policies/networks/recipes.py, chosen by the architecture's name."""
+    from graspsim_policies.networks.recipes import recipe_for
 
     return recipe_for(arch, input_kind, name, **kwargs)

@@ -15,11 +15,11 @@ import torch
 from graspsim import GraspPrediction, Observation
 from graspsim.map_adapter import check_crop_mode, images_needed, prepare_input
 from graspsim.toolkit import wrap_angle
-from policies.networks.mmfusion import decode_grid
+from graspsim_policies.networks.mmfusion import decode_grid
 
 
 class GridRegressionPolicy:
-    """Any [B, 7, G, G] grid network (policies.networks.mmfusion layout) as a graspsim policy.
+    """Any [B, 7, G, G] grid network (graspsim_policies.networks.mmfusion layout) as a graspsim policy.
 
     predict returns the top_k cells ranked by graspable probability, each as a GraspPrediction in observation
     pixels with quality = that probability and height = the rectangle's height.  crop: the map adapter's crop

@@ -1,6 +1,7 @@
 """Target-object grasping after "A Grasping CNN with Image Segmentation for Mobile Manipulating Robot"
 (section II and Algorithm 1): segment the target class, isolate one object by K-means on its point cloud, mask
-the grayscale and depth images to that object, and let DrGNet (policies.networks.drgnet) choose the grasp on it.
+the grayscale and depth images to that object, and let DrGNet (graspsim_policies.networks.drgnet) choose the grasp
+on it.
 
 The steps, each a function here: the class mask (the renderer's instances of the class with oracle_mask, else
 the FPN segmenter's argmax: oracle_class_mask, segmenter_class_mask); the instance (isolate_instance: the class
@@ -72,7 +73,7 @@ from graspsim.map_adapter import (
     table_crop,
 )
 from graspsim.toolkit import gripper_max_opening_m, object_families, workspace_mask, world_points, wrap_angle
-from policies.networks.fpn_seg import IMAGENET_MEAN, IMAGENET_STD
+from graspsim_policies.networks.fpn_seg import IMAGENET_MEAN, IMAGENET_STD
 
 BACKGROUND = "background"
 
