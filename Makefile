@@ -33,7 +33,8 @@ test: $(STAMP)
 
 # after an upgrade meant to move the numbers: write the installed versions as the new constraints
 constraints: $(STAMP)
-	@{ sed -n '/^#/p' $(CONSTRAINTS); $(BIN)/pip freeze --all --exclude-editable | grep -v -E '^(pip|graspsim)=='; } > $(CONSTRAINTS).new
+	@{ sed -n '/^#/p' $(CONSTRAINTS); $(BIN)/pip freeze --all --exclude-editable | grep -v -E '^(pip|graspsim)==' \
+		| sed -E 's/^(torch==[^+]*)\+.*/\1/' | sort -f; } > $(CONSTRAINTS).new
 	mv $(CONSTRAINTS).new $(CONSTRAINTS)
 
 clean:
