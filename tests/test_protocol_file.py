@@ -131,6 +131,19 @@ def test_a_misspelt_field_says_which_it_meant(tmp_path):
     assert "did you mean 'light'" in error.reason
 
 
+def test_a_bare_name_is_a_shipped_protocol_from_any_directory(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    by_name = load_protocol("ci-gate")
+    assert by_name.sha256 == load_protocol(PROTOCOLS_DIR / "ci-gate.toml").sha256
+    assert by_name.identity()["file"] == "graspsim/assets/protocols/ci-gate.toml"  # the same in a wheel
+    assert load_protocol("ci-gate.toml").sha256 == by_name.sha256
+    (tmp_path / "ci-gate.toml").write_text(TINY)  # a file of that name here is the user's, not the shipped one
+    assert load_protocol("ci-gate.toml").name == "tiny"
+    with pytest.raises(ProtocolFileError) as caught:
+        load_protocol("ci-gat", flag="--protocol")
+    assert "did you mean 'ci-gate'?" in str(caught.value) and "bcmfn-ec66" in str(caught.value)
+
+
 def test_a_missing_or_unreadable_file_is_named(tmp_path):
     missing = tmp_path / "nowhere.toml"
     with pytest.raises(ProtocolFileError) as caught:

@@ -444,8 +444,10 @@ def _read(path: Path) -> dict[str, Any]:
     try:
         text = path.read_text()
     except FileNotFoundError:
-        shipped = ", ".join(shipped_protocols())
-        reason = f"no such protocol file (and no shipped protocol of that name; shipped: {shipped})"
+        names = shipped_protocols()
+        close = difflib.get_close_matches(path.stem, names, n=1, cutoff=0.75) if len(path.parts) == 1 else []
+        hint = f"did you mean {close[0]!r}? " if close else ""
+        reason = f"no such protocol file ({hint}shipped protocols: {', '.join(names)})"
         raise ProtocolFileError(source, "<file>", source, reason) from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ProtocolFileError(source, "<file>", source, f"cannot be read: {exc}") from None
