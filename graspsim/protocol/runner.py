@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Collection, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -56,7 +56,9 @@ def run_protocol(
 
     A directory holding the same run with fewer attempts keeps them and runs the rest (run.json then records
     this request's count); one holding more, or another run, is refused before anything is written
-    (SpecError, DifferentRunError naming the fields that differ).
+    (SpecError, DifferentRunError naming the fields that differ); one another live process holds is refused
+    (graspsim.atomic.FolderHeldError naming it).  Journal lines that are no record of this run are set aside
+    to attempts.refused.jsonl, one stderr warning per kind, and their attempts run again.
     on_start is called once the request and the run directory have been accepted, before any record.
     backend: where the attempts run (default: in-process for one worker, a process pool for more).
     run.json and summary.json record the machine that started the run (graspsim.provenance); a resume under
@@ -66,30 +68,71 @@ def run_protocol(
     try:  # a pool's workers start up while this process probes the policy
         validate_request(request, (lambda: start(request)) if start is not None else None)
         run_dir = RunDirectory(out_dir)
-        identity = request.identity_json()
-        run_dir.claim(identity)
-        done = run_dir.finished(request.attempts)
-        pending = [i for i in range(request.attempts) if i not in done]
-        _note_machine(run_dir, bool(done), bool(pending))
-        if on_start:
-            on_start()
-        for rec in done.values():
-            if on_record:
-                on_record(rec)
-        started = time.perf_counter()
-        with run_dir.appender() as append:
-            for rec in backend.map(request, pending):
-                append(rec)
-                done[int(rec["index"])] = rec
-                if on_record:
-                    on_record(rec)
+        with run_dir.held():  # before run.json is read, until the summary is written: one process per directory
+            summary = _run_held(request, run_dir, backend, on_record, on_start)
     finally:
         if stop_unused is not None:  # workers start() spawned that map() never took (a refused request, no work)
             stop_unused()
+    return summary
+
+
+def _run_held(
+    request: RunRequest,
+    run_dir: RunDirectory,
+    backend: Backend,
+    on_record: ProgressFn | None,
+    on_start: Callable[[], None] | None,
+) -> dict[str, Any]:
+    identity = request.identity_json()
+    run_dir.claim(identity)
+    scan = run_dir.finished(identity, _object_ids(request))
+    for warning in run_dir.refusal_warnings(scan):  # always, as the machine note: what was not counted
+        print(warning, file=sys.stderr, flush=True)
+    done = scan.records
+    pending = PendingAttempts(request.attempts, done)
+    _note_machine(run_dir, bool(done), bool(pending))
+    if on_start:
+        on_start()
+    for rec in done.values():
+        if on_record:
+            on_record(rec)
+    started = time.perf_counter()
+    with run_dir.appender() as append:
+        for rec in backend.map(request, pending):  # type: ignore[arg-type]  # any iterable of indices, lazily
+            append(rec)
+            done[int(rec["index"])] = rec
+            if on_record:
+                on_record(rec)
     records = [done[i] for i in sorted(done)]
     summary = summarise(records, run_dir.read_run_file(), wall_s=time.perf_counter() - started)
     run_dir.write_summary(summary)
     return summary
+
+
+class PendingAttempts:
+    """Indices 0..attempts-1 not yet done, made one at a time as a backend takes them (a list of 10^9 would
+    not fit in memory); len() and truth say how many, as a list's would.  `done` is copied: records the run
+    adds while the indices are taken do not shift them."""
+
+    def __init__(self, attempts: int, done: Collection[int]) -> None:
+        self.attempts, self.done = attempts, frozenset(done)
+
+    def __len__(self) -> int:
+        return self.attempts - len(self.done)
+
+    def __iter__(self) -> Iterator[int]:
+        return (i for i in range(self.attempts) if i not in self.done)
+
+
+def _object_ids(request: RunRequest) -> frozenset[str]:
+    """The object set's ids (a journal record placing another object is another run's), or none where the set
+    cannot be read here (then that check is left out: validate_request has read it already)."""
+    from graspsim.scene.objects import load_object_set
+
+    try:
+        return frozenset(o.id for o in load_object_set(request.config.scene.objects))
+    except Exception:
+        return frozenset()
 
 
 def _note_machine(run_dir: RunDirectory, kept: bool, pending: bool) -> None:
@@ -106,6 +149,7 @@ def _note_machine(run_dir: RunDirectory, kept: bool, pending: bool) -> None:
 __all__ = [
     "ATTEMPTS_FILE",
     "RUN_FILE",
+    "PendingAttempts",
     "SUMMARY_FILE",
     "RunRequest",
     "attempt_rng",
