@@ -9,6 +9,7 @@ import sys
 from typing import Any
 
 from graspsim import cli
+from graspsim.atomic import write_text
 from graspsim.errors import SpecError
 
 SPLIT_CHOICES = ("image", "object", "both")
@@ -81,7 +82,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     )
     text = json.dumps(result, indent=1)
     if out is not None:
-        out.write_text(text + "\n")
+        write_text(out, text + "\n")  # whole or not at all (graspsim.atomic)
     print(text if args.json else format_table(cells))
     if out is not None and not args.json:
         print(f"\nwrote {out}")

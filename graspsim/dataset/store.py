@@ -14,8 +14,8 @@ the file, the field and the value.
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Iterator, Sequence
+from contextlib import AbstractContextManager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -23,6 +23,8 @@ from typing import Any
 import cv2
 import numpy as np
 
+from graspsim.atomic import hold, write_bytes
+from graspsim.atomic import write_json as atomic_write_json
 from graspsim.errors import SpecError
 from graspsim.rectangles import GraspRectangle
 
@@ -35,29 +37,31 @@ SPLIT_KINDS = ("image", "object")
 # for training: scenes in the train part of both splits, so that both test parts stay unseen
 TRAIN_SPLITS = (*SPLIT_KINDS, "both")
 SPLIT_PARTS = ("train", "test")
+_HINT = "the scenes written before are kept: run the same command again to resume"
 
 
 def scene_dir(root: Path, index: int) -> Path:
     return Path(root) / SCENES / f"{index:06d}"
 
 
-def _atomic_write(path: Path, write: Any) -> None:
-    """write(tmp_path) then rename: a reader never sees half a file."""
-    tmp = path.with_name(f".tmp-{path.name}")  # the same suffix: OpenCV picks the format by it
-    write(tmp)
-    os.replace(tmp, path)
-
-
 def _write_png(path: Path, image: np.ndarray) -> None:
-    def write(tmp: Path) -> None:
-        if not cv2.imwrite(str(tmp), image):
-            raise OSError(f"could not write {path}")
-
-    _atomic_write(path, write)
+    """Encoded in memory, then written whole (graspsim.atomic): cv2.imwrite says only False on a full disk,
+    where this names the file and the reason."""
+    ok, encoded = cv2.imencode(".png", image)
+    if not ok:
+        raise SpecError(str(path), "image", f"{image.dtype} {image.shape}", "OpenCV cannot encode it as PNG")
+    write_bytes(path, encoded.tobytes(), hint=_HINT)
 
 
 def write_json(path: Path, data: Any) -> None:
-    _atomic_write(path, lambda tmp: tmp.write_text(json.dumps(data, indent=1) + "\n"))
+    """Whole or not at all (graspsim.atomic): a scene counts once its labels.json exists, so never half of one."""
+    atomic_write_json(path, data, indent=1, hint=_HINT)
+
+
+def held(root: str | Path) -> AbstractContextManager[Path]:
+    """The dataset folder held by this process while it generates (graspsim.atomic.hold): a second generator
+    into it is refused naming the first, so two never write one manifest with different settings."""
+    return hold(root, "dataset directory")
 
 
 def encode_depth(depth_m: np.ndarray) -> np.ndarray:
@@ -93,11 +97,13 @@ def completed_scenes(root: Path) -> set[int]:
 
 def _read_json(path: Path) -> Any:
     try:
-        return json.loads(path.read_text())
+        return json.loads(path.read_bytes().decode("utf-8"))
     except FileNotFoundError:
         raise SpecError(str(path), "file", str(path), "does not exist") from None
     except json.JSONDecodeError as exc:
         raise SpecError(str(path), "json", f"line {exc.lineno}", f"is not valid JSON: {exc.msg}") from None
+    except UnicodeDecodeError:
+        raise SpecError(str(path), "json", None, "is not UTF-8 text") from None
 
 
 def _field(source: Path, data: dict, name: str, kind: type | tuple[type, ...]) -> Any:
@@ -207,6 +213,7 @@ __all__ = [
     "decode_depth",
     "encode_depth",
     "grasp_rectangle",
+    "held",
     "iter_grasps",
     "rectangles",
     "scene_dir",

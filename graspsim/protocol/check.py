@@ -34,6 +34,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
+from graspsim.atomic import write_json
 from graspsim.errors import SpecError
 from graspsim.policy import PolicyRef
 from graspsim.provenance import machine, machine_differences
@@ -178,10 +179,7 @@ def refuse_other_protocol(path: Path, protocol: dict[str, Any], flag: str | None
 
 def write_baseline(path: Path, data: dict[str, Any]) -> None:
     """Write through a temporary file, so an interrupted write leaves the old baseline whole."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    temporary = path.with_name(path.name + ".tmp")
-    temporary.write_text(json.dumps(data, indent=1) + "\n")
-    temporary.replace(path)
+    write_json(path, data, indent=1, hint="the previous baseline is kept")  # graspsim.atomic
 
 
 # ---- running (or reusing) the candidate ----------------------------------------------------------------------------

@@ -17,13 +17,13 @@ the points' summaries alone, so they can be rebuilt from finished runs.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import graspsim
+from graspsim.atomic import replacing, write_json
 from graspsim.config import AttemptConfig
 from graspsim.errors import SpecError
 from graspsim.policy import PolicyRef
@@ -150,8 +150,7 @@ def run_sensitivity(
     finally:
         backend.close()
     report = sensitivity_report(summaries, request.config, request.attempts, request.seed)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / REPORT_FILE).write_text(json.dumps(report, indent=2) + "\n")
+    write_json(out / REPORT_FILE, report)  # whole or not at all (graspsim.atomic), as the plot below
     plot_sensitivity(report, out / PLOT_FILE)
     return report
 
@@ -237,9 +236,11 @@ def plot_sensitivity(report: Mapping[str, Any], path: str | Path) -> Path:
     fig.suptitle("\n".join([title, *_other_settings(report)]))
     fig.tight_layout()
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    try:
+        with replacing(path) as tmp:  # the temporary name keeps .png: matplotlib picks the format by it
+            fig.savefig(tmp, dpi=110)
+    finally:
+        plt.close(fig)
     return path
 
 

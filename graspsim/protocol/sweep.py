@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import graspsim
+from graspsim.atomic import LOCK_FILE, hold, is_temporary, write_json
 from graspsim.config import AttemptConfig
 from graspsim.errors import SpecError
 from graspsim.policy import PolicyRef, load_policy, policy_slug
@@ -184,9 +185,11 @@ def claim_sweep(out: Path, identity: dict[str, Any]) -> None:
     sweep_file = out / SWEEP_FILE
     if sweep_file.exists():
         try:
-            previous = json.loads(sweep_file.read_text())
-        except json.JSONDecodeError as exc:
+            previous = json.loads(sweep_file.read_bytes().decode("utf-8"))
+        except ValueError as exc:  # not UTF-8, or not JSON
             raise SpecError(str(sweep_file), SWEEP_FILE, None, f"not valid JSON: {exc}") from None
+        if not isinstance(previous, dict):
+            raise SpecError(str(sweep_file), SWEEP_FILE, type(previous).__name__, "expected a JSON object")
         differences = identity_differences(_comparable(previous), _comparable(identity))
         if differences:
             raise DifferentSweepError(out, differences)
@@ -194,16 +197,24 @@ def claim_sweep(out: Path, identity: dict[str, Any]) -> None:
         if now < before:
             reason = f"holds a sweep of {before} attempts per cell; a sweep may grow, not shrink (--attempts)"
             raise SpecError(str(out), "--attempts", now, reason)
-    elif out.exists() and any(p.name != sweep_file.with_suffix(".tmp").name for p in out.iterdir()):
-        raise SpecError("command line", "--out", str(out), "is a folder that holds no sweep.json; use another --out")
+    else:
+        refuse_foreign_folder(out)
     out.mkdir(parents=True, exist_ok=True)
     _write_json(sweep_file, identity)
 
 
+def refuse_foreign_folder(out: Path) -> None:
+    """A folder that holds no sweep.json but other files (another run's) is refused rather than mixed with; its
+    lock file and a killed write's temporary file (graspsim.atomic) are no such files."""
+    if (out / SWEEP_FILE).exists() or not out.is_dir():
+        return
+    ours = {LOCK_FILE, "sweep.tmp"}  # sweep.tmp: an older graspsim's temporary sweep.json
+    if any(p.name not in ours and not is_temporary(p) for p in out.iterdir()):
+        raise SpecError("command line", "--out", str(out), "is a folder that holds no sweep.json; use another --out")
+
+
 def _write_json(path: Path, data: Any) -> None:
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(data, indent=2) + "\n")
-    tmp.replace(path)
+    write_json(path, data)
 
 
 CellRecordFn = Callable[[Cell, Record], None]
@@ -218,29 +229,33 @@ def run_sweep(
 ) -> dict[str, Any]:
     """Run (or resume, or grow) every cell into out_dir/CELL/; returns sweep_summary.json's content (also written).
 
-    Everything is checked (check_sweep) and the directory claimed before the first attempt; on_start(cells)
-    is called then.  on_record(cell, record) is called for every record of every cell, the finished ones of a
+    Everything is checked (check_sweep) and the directory held (graspsim.atomic.hold: another live sweep into it
+    is refused, naming it) and claimed before the first attempt; on_start(cells) is called then.  The sweep
+    directory and each cell's run directory are held apart (a cell is a folder below), so the sweep never
+    meets its own lock.  on_record(cell, record) is called for every record of every cell, the finished ones of a
     resumed sweep included, so a progress display counts the whole sweep."""
     from graspsim.protocol.backends import kept_rig_backend
     from graspsim.protocol.runner import run_protocol
 
     out = Path(out_dir)
     cells = check_sweep(request)
-    claim_sweep(out, request.identity())
-    if on_start:
-        on_start(cells)
-    backend = kept_rig_backend(workers)  # one for every cell: the Rig kept while cells share a config
-    summaries = []
-    try:
-        for cell in cells:
-            report = None if on_record is None else (lambda rec, cell=cell: on_record(cell, rec))
-            summaries.append(
-                run_protocol(request.cell_request(cell), out / cell.folder, on_record=report, backend=backend)
-            )
-    finally:
-        backend.close()
-    summary = sweep_summary(request, cells, summaries)
-    _write_json(out / SWEEP_SUMMARY_FILE, summary)
+    refuse_foreign_folder(out)  # before the lock file exists: a refused folder is left as it was
+    with hold(out, "sweep directory"):  # until sweep_summary.json is written; each cell's run holds its own
+        claim_sweep(out, request.identity())
+        if on_start:
+            on_start(cells)
+        backend = kept_rig_backend(workers)  # one for every cell: the Rig kept while cells share a config
+        summaries = []
+        try:
+            for cell in cells:
+                report = None if on_record is None else (lambda rec, cell=cell: on_record(cell, rec))
+                summaries.append(
+                    run_protocol(request.cell_request(cell), out / cell.folder, on_record=report, backend=backend)
+                )
+        finally:
+            backend.close()
+        summary = sweep_summary(request, cells, summaries)
+        _write_json(out / SWEEP_SUMMARY_FILE, summary)
     return summary
 
 
@@ -331,6 +346,7 @@ __all__ = [
     "SweepRequest",
     "check_sweep",
     "claim_sweep",
+    "refuse_foreign_folder",
     "failed_cells",
     "format_sweep_table",
     "parse_perturbation_set",

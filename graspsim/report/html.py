@@ -14,6 +14,7 @@ import html
 from dataclasses import dataclass
 from pathlib import Path
 
+from graspsim.atomic import write_text
 from graspsim.report.collect import Run
 from graspsim.report.markdown import (
     SECTIONS,
@@ -150,9 +151,7 @@ def report_html(
 
 
 def write_html(path: str | Path, runs: list[Run], plots: dict[str, Path], items: list[GalleryItem], note: str) -> Path:
-    path = Path(path)
-    path.write_text(report_html(runs, plots, items, note), encoding="utf-8")
-    return path
+    return write_text(path, report_html(runs, plots, items, note))  # whole or not at all (graspsim.atomic)
 
 
 __all__ = ["GalleryItem", "data_uri", "gallery_note", "report_html", "write_html"]

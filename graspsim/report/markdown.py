@@ -9,6 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from graspsim.atomic import write_text
 from graspsim.report.collect import Run, cells, levels_of, per_object, run_labels
 from graspsim.report.paper import paper_figures
 from graspsim.scoring import CATEGORIES
@@ -128,9 +129,7 @@ def report_markdown(runs: list[Run], plots: dict[str, str], gallery_note: str = 
 
 
 def write_markdown(path: str | Path, runs: list[Run], plots: dict[str, str], gallery_note: str = "") -> Path:
-    path = Path(path)
-    path.write_text(report_markdown(runs, plots, gallery_note))
-    return path
+    return write_text(path, report_markdown(runs, plots, gallery_note))  # whole or not at all (graspsim.atomic)
 
 
 __all__ = [

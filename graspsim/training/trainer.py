@@ -39,6 +39,7 @@ import torch
 
 import graspsim
 from graspsim import checkpoint as codec
+from graspsim.atomic import replacing, write_failed, write_json
 from graspsim.dataset import store
 from graspsim.errors import SpecError
 from graspsim.registry import PolicyEntry, TrainingRecipe, policy_entry
@@ -88,9 +89,9 @@ def manifest_sha256(root: Path) -> str:
 
 
 def _atomic_save(payload: dict[str, Any], path: Path) -> None:
-    tmp = path.with_name(f".tmp-{path.name}")
-    torch.save(payload, tmp)
-    os.replace(tmp, path)
+    """Through a rename (graspsim.atomic): a kill or a full disk while saving keeps the previous file."""
+    with replacing(path, hint=f"the previous {path.name} is kept") as tmp:
+        torch.save(payload, tmp)
 
 
 def _state_dict(module: torch.nn.Module) -> dict[str, torch.Tensor]:
@@ -149,7 +150,7 @@ class LossLog:
             path.unlink()
 
     def _rewrite(self) -> None:
-        with self.path.open("w", newline="") as f:
+        with replacing(self.path) as tmp, tmp.open("w", newline="") as f:
             writer = csv.DictWriter(f, self.fields or [])
             writer.writeheader()
             writer.writerows(self.rows)
@@ -160,8 +161,11 @@ class LossLog:
             self.fields = list(row)
             self._rewrite()
         self.rows.append(row)
-        with self.path.open("a", newline="") as f:
-            csv.DictWriter(f, self.fields, extrasaction="ignore").writerow(row)
+        try:  # an append stays an append: a row at a time
+            with self.path.open("a", newline="") as f:
+                csv.DictWriter(f, self.fields, extrasaction="ignore").writerow(row)
+        except OSError as exc:
+            raise write_failed(self.path, exc, "the rows written before are kept", "append to") from None
 
     def series(self, split: str) -> tuple[list[int], list[float]]:
         chosen = [r for r in self.rows if r["split"] == split]
@@ -194,8 +198,11 @@ def plot_losses(log: LossLog, path: Path, title: str) -> None:
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    try:
+        with replacing(path) as tmp:
+            fig.savefig(tmp)
+    finally:
+        plt.close(fig)
 
 
 @dataclass
@@ -566,7 +573,7 @@ class TrainingRun:
         summary = {**self.summary(validation), "finished": finished}
         if finished:
             summary["checkpoint"] = str(self.ship())
-        (self.run_dir / "run.json").write_text(json.dumps(summary, indent=1) + "\n")
+        write_json(self.run_dir / "run.json", summary, indent=1)
         return summary
 
 
