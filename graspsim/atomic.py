@@ -36,6 +36,8 @@ except ImportError:  # not POSIX: folders are not locked
     fcntl = None  # type: ignore[assignment]
 
 LOCK_FILE = ".lock"
+# flock refused by the file system itself (some network mounts): the folder is used unlocked, with a note
+_NO_LOCKS = {errno_module.ENOLCK, errno_module.ENOTSUP, errno_module.EOPNOTSUPP, errno_module.ENOSYS}
 TEMPORARY_PREFIX = ".tmp-"  # FOLDER/.tmp-PID-NAME: hidden, the same suffix as NAME (OpenCV and matplotlib pick
 # the format by it); one left by a killed writer is ignored by every reader and replaced by the next write
 
@@ -137,18 +139,24 @@ class FolderHeldError(SpecError):
 
 
 def describe_holder(holder: dict[str, Any]) -> str:
-    """`pid 123 on HOST since 2024-05-01 10:00:00 (graspsim run ...)`, or what of it the lock file says."""
-    if not holder.get("pid"):
+    """`pid 123 since 2024-05-01 10:00:00 (graspsim run ...)` (and `on HOST` where another host holds it), or
+    what of it the lock file says; its text is escaped and cut short, as anything read from a file."""
+    pid = holder.get("pid")
+    if not isinstance(pid, int) or isinstance(pid, bool):
         return "another process"
-    text = f"pid {holder['pid']}"
+    text = f"pid {pid}"
     if holder.get("host") and holder["host"] != socket.gethostname():
-        text += f" on {holder['host']}"
+        text += f" on {_printable(holder['host'], 80)}"
     if holder.get("since"):
-        text += f" since {holder['since']}"
-    command = str(holder.get("command") or "")
-    if command:
-        text += f" ({command[:160]}{'...' if len(command) > 160 else ''})"
+        text += f" since {_printable(holder['since'], 40)}"
+    if holder.get("command"):
+        text += f" ({_printable(holder['command'], 160)})"
     return text
+
+
+def _printable(value: Any, limit: int) -> str:
+    text = "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(value))
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def _holder_of(fd: int) -> dict[str, Any]:
@@ -189,9 +197,17 @@ def hold(folder: str | Path, what: str = "run directory", flag: str = "--out") -
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except OSError as exc:
-                if exc.errno not in (errno_module.EWOULDBLOCK, errno_module.EAGAIN, errno_module.EACCES):
+                if exc.errno in (errno_module.EWOULDBLOCK, errno_module.EAGAIN, errno_module.EACCES):
+                    raise FolderHeldError(folder, _holder_of(fd), what, flag) from None
+                if exc.errno not in _NO_LOCKS:
                     raise write_failed(lock_path, exc, verb="lock") from None
-                raise FolderHeldError(folder, _holder_of(fd), what, flag) from None
+                reason = exc.strerror or exc
+                print(
+                    f"graspsim: note: {what} {folder} cannot be locked here ({reason}): make sure no other "
+                    "graspsim writes into it meanwhile",
+                    file=sys.stderr,
+                    flush=True,
+                )
         with contextlib.suppress(OSError):  # who holds it, for a refusal's message (a full disk: unnamed)
             os.ftruncate(fd, 0)
             os.pwrite(fd, json.dumps(_this_process()).encode(), 0)

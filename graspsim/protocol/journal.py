@@ -151,35 +151,55 @@ class RecordCheck:
         """(kind, reason) of what makes `rec` no record of this run, or None."""
         if not isinstance(rec, dict):
             return "type", f"a JSON {_json_type(rec)}, not a record (a JSON object)"
+        return self._index(rec) or self._outcome(rec) or self._scenario(rec)
+
+    def _index(self, rec: Record) -> tuple[str, str] | None:
         index = rec.get("index")
         if "index" not in rec:
-            return "index", "no 'index'"
+            return "index", "no 'index': not a record"
         if not isinstance(index, int) or isinstance(index, bool):
-            return "index", f"index {index!r} is not an integer"
+            return "index", f"index {_shown(index)} is not an integer"
         if index < 0 or (self.attempts is not None and index >= self.attempts):
             top = "" if self.attempts is None else f"..{self.attempts - 1}"
             return "range", f"index {index} is outside this run's attempts 0{top}"
         if self.seed is not None and rec.get("seed") != self.seed:
-            return "seed", f"seed {rec.get('seed')!r}, this run's is {self.seed!r}: another run's record"
+            return "seed", f"seed {_shown(rec.get('seed'))}, this run's is {_shown(self.seed)}: another run's record"
+        return None
+
+    @staticmethod
+    def _outcome(rec: Record) -> tuple[str, str] | None:
         outcome = rec.get("outcome")
-        if not isinstance(outcome, dict) or outcome.get("category") not in _categories():
-            got = outcome.get("category") if isinstance(outcome, dict) else outcome
-            return "outcome", f"outcome category {got!r} is none of graspsim's"
-        if not isinstance(outcome.get("success"), bool) or outcome["success"] != (outcome["category"] == "success"):
-            return "outcome", f"outcome success {outcome.get('success')!r} does not go with {outcome['category']!r}"
-        for key in ("scenario", "timings"):
+        category = outcome.get("category") if isinstance(outcome, dict) else outcome
+        if not isinstance(outcome, dict) or category not in _categories():
+            return "outcome", f"outcome category {_shown(category)} is none of graspsim's"
+        success = outcome.get("success")
+        if not isinstance(success, bool) or success != (category == "success"):
+            return "outcome", f"outcome success {_shown(success)} does not go with {_shown(category)}"
+        for key in ("scenario", "timings", "push", "closed_loop"):  # what a summary reads as objects
             if rec.get(key) is not None and not isinstance(rec[key], dict):
                 return "fields", f"{key} is a JSON {_json_type(rec[key])}, not an object"
+        return None
+
+    def _scenario(self, rec: Record) -> tuple[str, str] | None:
         scenario = rec.get("scenario") or {}
         for key, expected in self.scenario.items():
             if key in scenario and scenario[key] != expected:
-                return "scenario", f"scenario {key} {scenario[key]!r}, this run's is {expected!r}: another run's record"
-        if self.objects:
-            placed = [scenario.get("target"), *(scenario.get("objects") or [])]
-            foreign = [o for o in placed if o is not None and o not in self.objects]
-            if foreign:
-                return "scenario", f"object {foreign[0]!r} is not in this run's object set: another run's record"
+                got, want = _shown(scenario[key]), _shown(expected)
+                return "scenario", f"scenario {key} {got}, this run's is {want}: another run's record"
+        objects = scenario.get("objects") or []
+        if not isinstance(objects, list):
+            return "fields", f"scenario objects is a JSON {_json_type(objects)}, not a list"
+        placed = [scenario.get("target"), *objects] if self.objects else []
+        foreign = [o for o in placed if o is not None and (not isinstance(o, str) or o not in self.objects)]
+        if foreign:
+            return "scenario", f"object {_shown(foreign[0])} is not in this run's object set: another run's record"
         return None
+
+
+def _shown(value: Any, limit: int = 60) -> str:
+    """A value from a line as a warning shows it: repr (control characters escaped), cut short."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def _json_type(value: Any) -> str:

@@ -123,6 +123,12 @@ class PendingAttempts:
     def __iter__(self) -> Iterator[int]:
         return (i for i in range(self.attempts) if i not in self.done)
 
+    def __reversed__(self) -> Iterator[int]:
+        return (i for i in reversed(range(self.attempts)) if i not in self.done)
+
+    def __contains__(self, index: object) -> bool:
+        return isinstance(index, int) and 0 <= index < self.attempts and index not in self.done
+
 
 def _object_ids(request: RunRequest) -> frozenset[str]:
     """The object set's ids (a journal record placing another object is another run's), or none where the set
