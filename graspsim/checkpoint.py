@@ -14,13 +14,26 @@ the largest tensors are stored as int8 when float16 would not fit.  Codecs, name
 Every encoded value is a tensor or a plain dict of tensors, so a checkpoint still loads with
 torch.load(weights_only=True); `decode_state_dict` turns any of them back into float32 tensors for
 load_state_dict.  torch is imported inside the functions: importing graspsim must not import it.
+
+`read_checkpoint` is how graspsim opens a checkpoint it did not necessarily write: weights only (torch's
+weights_only unpickler, which refuses to build any object but tensors and plain data, so a pickle that would
+run code when loaded runs nothing), torch's warnings kept out of the progress bar, and a file that fails to load
+refused in one sentence naming it and why (never torch's advice to load it with weights_only=False, which would
+run whatever a hostile file holds).
 """
 
 from __future__ import annotations
 
 import io
+import pickle
+import re
+import warnings
+import zipfile
 from collections.abc import Collection, Mapping
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
+
+from graspsim.errors import GraspsimError, shown_path
 
 if TYPE_CHECKING:
     import torch
@@ -30,6 +43,52 @@ WEIGHTS_KEY = "weights"  # the checkpoint key naming the codec of its state_dict
 SHIP_LIMIT_BYTES = 10_000_000
 INT8_MIN_ELEMENTS = 4096  # smaller tensors (biases, norms) cost little and are the most sensitive to rounding
 INT8_LEVELS = 127  # symmetric: -127..127, so that +w and -w round alike
+
+
+class CheckpointError(GraspsimError):
+    """A checkpoint file that cannot be loaded as weights: the message names the file and why, in one sentence."""
+
+
+def _why_unloadable(exc: BaseException, path: Path) -> str:
+    """What is wrong with a file torch.load(weights_only=True) refused, in words (torch's own text advises an
+    unsafe retry; this says what the file is)."""
+    text = str(exc)
+    found = re.search(r"GLOBAL ([\w.]+)", text) or re.search(r"[Uu]nsupported global: ([\w.]+)", text)
+    if found:
+        return (
+            f"it asks to build the Python object {found.group(1)} while loading, and graspsim loads weights only"
+            " (tensors and plain data), so nothing in it was run"
+        )
+    if isinstance(exc, EOFError) or path.stat().st_size == 0:
+        return "it is empty"
+    if zipfile.is_zipfile(path):
+        return "it is a zip archive but not one torch.save wrote (or a damaged one)"
+    if isinstance(exc, pickle.UnpicklingError):
+        return "it is not a torch checkpoint: neither torch.save's zip archive nor a plain pickle of tensors"
+    first = text.strip().splitlines()[0] if text.strip() else type(exc).__name__
+    return f"torch could not read it ({type(exc).__name__}: {first[:200]})"
+
+
+def read_checkpoint(path: str | Path) -> Any:
+    """torch.load(path, weights_only=True) on the CPU, torch's warnings silenced, or CheckpointError: one
+    sentence naming the file and why it does not load (a missing file, a folder, not a checkpoint, a pickle
+    that asks for Python objects beyond tensors, which is never run)."""
+    import torch
+
+    path = Path(path)
+    where = f"checkpoint {shown_path(path)}"
+    if not path.exists():
+        raise CheckpointError(f"{where}: no such file")
+    if not path.is_file():
+        raise CheckpointError(f"{where}: is not a file")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # e.g. "Detected pickle protocol 4": the sentence below says it all
+            return torch.load(path, map_location="cpu", weights_only=True)
+    except OSError as exc:
+        raise CheckpointError(f"{where}: cannot be read ({exc.strerror or type(exc).__name__})") from None
+    except Exception as exc:
+        raise CheckpointError(f"{where} does not load: {_why_unloadable(exc, path)}") from None
 
 
 def _check_codec(codec: str) -> None:
@@ -159,6 +218,7 @@ def decode_payload_state_dicts(payload: Mapping[str, Any]) -> dict[str, Any]:
 
 __all__ = [
     "CODECS",
+    "CheckpointError",
     "INT8_MIN_ELEMENTS",
     "SHIP_LIMIT_BYTES",
     "WEIGHTS_KEY",
@@ -171,4 +231,5 @@ __all__ = [
     "is_quantised",
     "payload_bytes",
     "quantise_per_channel",
+    "read_checkpoint",
 ]

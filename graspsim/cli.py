@@ -11,6 +11,7 @@ import argparse
 import dataclasses
 import difflib
 import json
+import os
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -20,6 +21,8 @@ from typing import Any, Literal, NoReturn
 
 import graspsim  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from graspsim.config import (
+    ATTEMPTS_WHY,
+    MAX_ATTEMPTS,
     AttemptConfig,
     ExecutionConfig,
     SceneConfig,
@@ -29,8 +32,8 @@ from graspsim.config import (
     field_default,
     validate_scene,
 )
-from graspsim.errors import GraspsimError, SpecError
-from graspsim.policy import PolicyRef, load_policy, parse_policy_args, policy_slug, slug
+from graspsim.errors import GraspsimError, SpecError, escape_controls, shown_path
+from graspsim.policy import PolicyRef, check_policy_text, load_policy, parse_policy_args, policy_slug, slug
 from graspsim.registry import PolicyEntry, registered_policies
 from graspsim.scene.lights import LIGHT_LEVELS
 from graspsim.sensors.observation import Observation
@@ -56,6 +59,51 @@ def _whole_number(text: str, least: int) -> int:
 
 def _positive_int(text: str) -> int:
     return _whole_number(text, 1)
+
+
+def _at_most(value: int, most: int, why: str) -> int:
+    if value > most:
+        raise argparse.ArgumentTypeError(f"must be at most {most:,} ({why}), got {value}")
+    return value
+
+
+def _attempt_count(text: str) -> int:
+    """--attempts: 1 to MAX_ATTEMPTS, refused at parse, before a directory is claimed for a count it cannot hold."""
+    return _at_most(_whole_number(text, 1), MAX_ATTEMPTS, ATTEMPTS_WHY)
+
+
+def _attempt_index(text: str) -> int:
+    """--index: an attempt of a run, so below MAX_ATTEMPTS."""
+    return _at_most(_whole_number(text, 0), MAX_ATTEMPTS - 1, f"no run holds more than {MAX_ATTEMPTS:,} attempts")
+
+
+WORKERS_PER_CORE = 4
+
+
+def cpu_cores() -> int:
+    """The cores this process may run on (its affinity, where the OS says), else the machine's."""
+    affinity = getattr(os, "sched_getaffinity", None)
+    return len(affinity(0)) if affinity is not None else os.cpu_count() or 1
+
+
+def max_workers() -> int:
+    """At most WORKERS_PER_CORE processes per core: each holds its own scene and policy (hundreds of MB), and
+    beyond a few per core they only wait for one."""
+    return WORKERS_PER_CORE * cpu_cores()
+
+
+def _worker_count(text: str) -> int:
+    """--workers: 1 to max_workers(), refused at parse, before any process is spawned."""
+    why = (
+        f"{WORKERS_PER_CORE} per CPU core, {cpu_cores()} here: each worker is a process holding its own scene and "
+        "policy, and more only wait for a core"
+    )
+    return _at_most(_whole_number(text, 1), max_workers(), why)
+
+
+def used_workers(workers: int, attempts: int) -> int:
+    """Never more workers than attempts to run: a spare worker would load a scene and a policy for nothing."""
+    return max(1, min(workers, attempts))
 
 
 def _non_negative_int(text: str) -> int:
@@ -251,6 +299,14 @@ CONFIG_FLAGS: tuple[ConfigFlag, ...] = (
         metavar="N",
     ),
     ConfigFlag("scoring", ("shake",), "--shake", "shake +-5 cm along x at 2 Hz for 2 s after the lift; hold after it"),
+    ConfigFlag(
+        "execution",
+        ("policy_timeout_s",),
+        "--policy-timeout",
+        "seconds a prediction may take (the check at load too): past it, a policy_error, or a refusal at load",
+        type=float,
+        metavar="S",
+    ),
 )
 
 # (config class, field) -> the flag that sets it, so an error from a config names what the user typed
@@ -260,13 +316,15 @@ FLAG_OF: dict[tuple[str, str], str] = {
 
 
 _MOTION_FIELDS = ("push_m", "push_deg")  # the target pushed during the approach: only an executed attempt has one
+_POLICY_FIELDS = ("policy_timeout_s",)  # how a policy's predictions are timed: only a command that runs one has it
 # which config flags each command takes: a flag that would mean nothing for a command is not added to it, so
 # argparse refuses it in one line.  render draws a scene under each of --lights and runs no grasp.
 COMMAND_FLAGS: dict[str, tuple[ConfigFlag, ...]] = {
     "run": CONFIG_FLAGS,
     "show": CONFIG_FLAGS,
     "bench": CONFIG_FLAGS,
-    "sensitivity": CONFIG_FLAGS,  # the scene and grasp of every point; the policy is always oracle-spoiled
+    # the scene and grasp of every point; the policy is always oracle-spoiled (graspsim's own: never hangs)
+    "sensitivity": tuple(row for row in CONFIG_FLAGS if not set(_POLICY_FIELDS) & set(row.fields)),
     "render": tuple(
         row
         for row in CONFIG_FLAGS
@@ -277,7 +335,8 @@ COMMAND_FLAGS: dict[str, tuple[ConfigFlag, ...]] = {
     "dataset": tuple(
         row
         for row in CONFIG_FLAGS
-        if not {"light", "light_scale", "shake", "mode", "replan_hz", "latency_s", *_MOTION_FIELDS} & set(row.fields)
+        if not {"light", "light_scale", "shake", "mode", "replan_hz", "latency_s", *_MOTION_FIELDS, *_POLICY_FIELDS}
+        & set(row.fields)
     ),
 }
 # why a command refuses a flag it does not take, where the flag exists for another command
@@ -338,6 +397,7 @@ def _config(args: argparse.Namespace) -> AttemptConfig:
 
 
 def _policy_ref(args: argparse.Namespace) -> PolicyRef:
+    check_policy_text(args.policy, "--policy")
     pairs = parse_policy_args(args.policy_arg)
     if args.oracle_mask:
         pairs = (*pairs, ("oracle_mask", True))
@@ -374,7 +434,7 @@ def _progress(
     tally = {"n": 0, "ok": 0}
 
     def on_start() -> None:
-        print(f"run directory {out}", file=sys.stderr, flush=True)
+        print(f"run directory {shown_path(out)}", file=sys.stderr, flush=True)
         bars.append(
             tqdm(
                 total=args.attempts,
@@ -454,9 +514,17 @@ def run_request(args: argparse.Namespace) -> Any:
     if getattr(args, "protocol", None) is None:
         return RunRequest(_config(args), _policy_ref(args), args.attempts, args.seed)
     protocol = protocol_from_flags(args, typed)
-    args.attempts = args.attempts if "attempts" in typed else protocol.attempts
+    args.attempts = args.attempts if "attempts" in typed else protocol_attempts(protocol)
     args.seed = protocol.seed
     return protocol.request(_policy_ref(args), args.attempts)
+
+
+def protocol_attempts(protocol: Any) -> int:
+    """A protocol file's own count of attempts, within MAX_ATTEMPTS (refused naming the file's field)."""
+    from graspsim.protocol.request import check_attempts
+
+    check_attempts(protocol.attempts, protocol.source, "attempts")
+    return int(protocol.attempts)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -470,16 +538,17 @@ def cmd_run(args: argparse.Namespace) -> int:
     default = default_out(request)
     if request.protocol_name != "adhoc":  # two protocols of the same config never meet in one directory
         default = default.with_name(f"{_slug(request.protocol_name)}-{default.name}")
-    out = check_out(Path(args.out) if args.out else default, "--out", folder=True)
+    out = check_out(Path(args.out) if args.out is not None else default, "--out", folder=True)
     on_start, on_record, bars = _progress(args, out)
+    workers = used_workers(args.workers, request.attempts)
     try:
-        summary = run_protocol(request, out, workers=args.workers, on_record=on_record, on_start=on_start)
+        summary = run_protocol(request, out, workers=workers, on_record=on_record, on_start=on_start)
     finally:
         for bar in bars:
             bar.close()
     if not args.quiet:
         print(format_table(summary))
-        print(f"\nwrote {out / 'attempts.jsonl'} and {out / 'summary.json'}")
+        print(f"\nwrote {shown_path(out / 'attempts.jsonl')} and {shown_path(out / 'summary.json')}")
     if args.video:  # after the summary: the chosen attempts run again, filmed
         _film_run(request, out, args)
     return policy_failed_exit(_policy_failed(summary), args)
@@ -525,7 +594,7 @@ def check_out(path: Path, flag: str, folder: bool) -> Path:
     for above in path.parents:
         if above.exists():
             if not above.is_dir():
-                raise SpecError("command line", flag, str(path), f"{above} is a file, not a folder")
+                raise SpecError("command line", flag, str(path), f"{shown_path(above)} is a file, not a folder")
             break
     return path
 
@@ -695,8 +764,9 @@ def cmd_sensitivity(args: argparse.Namespace) -> int:
         def on_point(axis: str, value: float, summary: dict[str, Any]) -> None:
             bar.write(f"{axis} {value_text(value)}: {summary['successes']}/{summary['attempts']}", file=sys.stderr)
 
+        workers = used_workers(args.workers, args.attempts)
         report = run_sensitivity(
-            request, out, args.workers, on_record=lambda _: bar.update(1), on_point=None if args.quiet else on_point
+            request, out, workers, on_record=lambda _: bar.update(1), on_point=None if args.quiet else on_point
         )
     if not args.quiet:
         print(format_report(report))
@@ -847,7 +917,7 @@ class _OneLineParser(argparse.ArgumentParser):
     """argparse, with a bad flag reported on one line (the flag, the value, where to look), not a usage dump."""
 
     def error(self, message: str) -> NoReturn:
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+        self.exit(2, f"{self.prog}: error: {escape_controls(message)} (see {self.prog} --help)\n")
 
 
 def _default_text(value: Any) -> str:
@@ -901,7 +971,7 @@ def _add_seed(p: argparse.ArgumentParser, index: bool) -> None:
     )
     if index:
         p.add_argument(
-            "--index", type=_non_negative_int, default=0, metavar="I", help="which attempt of the seed (0 is the first)"
+            "--index", type=_attempt_index, default=0, metavar="I", help="which attempt of the seed (0 is the first)"
         )
 
 
@@ -933,7 +1003,7 @@ def _add_run(sub: Any) -> None:
     _add_config_args(run, "run")
     run.add_argument(
         "--attempts",
-        type=_positive_int,
+        type=_attempt_count,
         default=200,
         metavar="N",
         help="attempts in the run (may grow on resume; with a protocol file, its own count unless given)",
@@ -942,7 +1012,7 @@ def _add_run(sub: Any) -> None:
     overridable = run._actions[first_overridable:]  # their defaults set aside: a protocol's fields give way to them
     run.add_argument(
         "--workers",
-        type=_positive_int,
+        type=_worker_count,
         default=1,
         metavar="N",
         help="processes running attempts (outcomes do not depend on it)",
@@ -1001,7 +1071,7 @@ def _add_show(sub: Any) -> None:
     )
     run_flags = show._actions[before:]  # what RUN_DIR's run.json decides: giving one of these with it is refused
     show.add_argument(
-        "--index", type=_non_negative_int, default=0, metavar="I", help="which attempt of the seed (0 is the first)"
+        "--index", type=_attempt_index, default=0, metavar="I", help="which attempt of the seed (0 is the first)"
     )
     show.add_argument(
         "--out",
@@ -1034,15 +1104,15 @@ def _add_bench(sub: Any) -> None:
     _add_policy_args(bench, "oracle")
     _add_config_args(bench, "bench")
     bench.add_argument(
-        "--attempts", type=_positive_int, default=20, metavar="N", help="attempts timed (phases, floor, worker memory)"
+        "--attempts", type=_attempt_count, default=20, metavar="N", help="attempts timed (phases, floor, worker memory)"
     )
     _add_seed(bench, index=False)
     bench.add_argument(
-        "--workers-max", type=_positive_int, default=2, metavar="N", help="attempts/s for 1, 2, 4, ... N workers"
+        "--workers-max", type=_worker_count, default=2, metavar="N", help="attempts/s for 1, 2, 4, ... N workers"
     )
     bench.add_argument(
         "--workers-attempts",
-        type=_positive_int,
+        type=_attempt_count,
         default=100,
         metavar="N",
         help="attempts in each worker count's run (attempts/s over a whole run and its second half)",
@@ -1078,7 +1148,7 @@ def _add_sensitivity(sub: Any) -> None:
     sens = sub.add_parser("sensitivity", description=dict(COMMANDS)["sensitivity"])
     _add_config_args(sens, "sensitivity")
     sens.add_argument(
-        "--attempts", type=_positive_int, default=100, metavar="N", help="attempts per point (may grow on resume)"
+        "--attempts", type=_attempt_count, default=100, metavar="N", help="attempts per point (may grow on resume)"
     )
     _add_seed(sens, index=False)
     sens.add_argument(
@@ -1090,7 +1160,7 @@ def _add_sensitivity(sub: Any) -> None:
         "shift (cm, default 0,0.5,1,1.5,2,3,4), opening (cm, < 0 too narrow, default -5,-4,-3,-2,-1,0,1,2,4)",
     )
     sens.add_argument(
-        "--workers", type=_positive_int, default=1, metavar="N", help="processes running attempts (per point)"
+        "--workers", type=_worker_count, default=1, metavar="N", help="processes running attempts (per point)"
     )
     sens.add_argument(
         "--out",
@@ -1157,11 +1227,18 @@ def parse_args(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> a
         if flag:
             message = f"{command} takes no {flag} (given: {' '.join(extra)})" + (f"; {hint}" if hint else "")
         own.error(message)
+    for action in own._actions:  # an empty path (an unset shell variable) would silently mean "." or the default
+        if action.dest in PATH_DESTS and action.option_strings and getattr(args, action.dest, None) == "":
+            own.error(f"{action.option_strings[0]} '': an empty path names no file or folder; give one")
     if args.command == "show" and args.run_dir is None and args.out is None and args.video is None:
         command_parser(parser, "show").error(
             "the following arguments are required: --out (a PNG file or a folder), unless RUN_DIR or --video is given"
         )
     return args
+
+
+# the flags that name a file or folder: given as "", each is refused (Path("") is ".", the current folder)
+PATH_DESTS = frozenset({"out", "video", "sheet", "baseline", "data", "protocol", "checkpoint", "set"})
 
 
 def _close_flag(parser: argparse.ArgumentParser, flag: str | None) -> str | None:
@@ -1174,7 +1251,9 @@ def _close_flag(parser: argparse.ArgumentParser, flag: str | None) -> str | None
 
 
 def _one_line(exc: BaseException) -> str:
-    return " ".join(str(exc).split())  # a TOML parser's or a policy's message may span lines
+    """The message on one line (a TOML parser's or a policy's may span lines), its control characters escaped:
+    a path or value it echoes cannot rewrite the terminal."""
+    return escape_controls(" ".join(str(exc).split()))
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -1186,7 +1265,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt as exc:  # a command's own words on how to go on (its interrupted_hint), if it has them
         hint = getattr(args, "interrupted_hint", None) or "run the same command again to resume"
         saved = f" ({_one_line(exc)})" if str(exc) else ""  # what a command saved before it stopped
-        print(f"graspsim: interrupted{saved}; {hint}", file=sys.stderr)
+        print(escape_controls(f"graspsim: interrupted{saved}; {hint}"), file=sys.stderr)
         return 130
     except GraspsimError as exc:
         if debug:

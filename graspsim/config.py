@@ -95,6 +95,49 @@ def count(value: Any) -> str | None:
     return None if value >= 1 else "must be at least 1"
 
 
+def at_most(high: float, why: str, low: Check = positive, unit: str = "") -> Check:
+    """`low`'s check, then an upper bound that says why (physical plausibility, or what a larger value costs):
+    a value past it is a typo or a probe (1e300 overflows float32 images), never a setting."""
+
+    def check(value: Any) -> str | None:
+        return low(value) or (None if value <= high else f"must be at most {high:,g}{unit} ({why})")
+
+    return check
+
+
+# the upper bounds of the fields below, each with the reason a user reads in the refusal
+REACH_M = 1.0
+REACH_WHY = "farther than either arm reaches: both reach under a metre"
+PHASE_S = 60.0
+PHASE_WHY = "a minute of simulated time is 30,000 physics steps, where a grasp's phases take seconds"
+FORCE_N = 10_000.0
+FORCE_WHY = "ten kilonewtons, a tonne's weight, is beyond any cobot's strength: a limit above it never fires"
+GRIP_FORCE_N = 235.0
+GRIP_FORCE_WHY = "the 2F-85 gripper grips with 20-235 N"
+LIGHT_SCALE_MAX = 100.0
+LIGHT_SCALE_WHY = "a hundredfold lifts the darkest level, D, to a lit room's brightness; normal light is white from 10"
+CLUTTER_MAX = 30
+CLUTTER_WHY = "the papers' piles hold 6-10 objects; more than 30 bury the 0.6 x 0.5 m work area in layers"
+POLICY_TIMEOUT_MAX_S = 3600.0
+POLICY_TIMEOUT_WHY = "the limit is there to catch a hang: an hour per prediction would let one hold a run for hours"
+SHAKE_HZ_MAX = 10.0
+SHAKE_HZ_WHY = "the 100 Hz controller draws a 10 Hz swing with 10 points a period: faster is vibration, not transport"
+JAWS_M = gripper_facts().max_opening_m
+JAWS_WHY = f"the gripper's jaws open {JAWS_M * 1000:g} mm at most"
+JOINT_SPEED_MAX = 2 * math.pi
+JOINT_SPEED_WHY = "a turn a second is faster than any cobot joint turns; each robot's own limits win anyway"
+CLOSE_SPEED_MAX = 0.15
+CLOSE_SPEED_WHY = "the 2F-85 closes at 20-150 mm/s"
+STALL_WHY = "the 2F-85 closes at 150 mm/s at most: a faster stall threshold counts moving jaws as stalled"
+# a run's attempts (and a block's): a protocol is hundreds; 10^6 at 0.2 s each is over two days of a core
+MAX_ATTEMPTS = 1_000_000
+ATTEMPTS_WHY = "a protocol is hundreds of attempts; a million at 0.2 s each is over two days of a core"
+MAX_PERTURBATIONS = 16
+PERTURBATIONS_WHY = "each is a pass over every image; the papers apply one"
+PREDICTIONS_MAX = 1000
+PREDICTIONS_WHY = "no approach makes that many predictions: a minute at 10 Hz is 600"
+
+
 def boolean(value: Any) -> str | None:
     return None if isinstance(value, bool) else "must be true or false"
 
@@ -115,12 +158,24 @@ def one_of(names: Callable[[], Iterable[str]], optional: bool = False) -> Check:
     return check
 
 
-def optional_count(value: Any) -> str | None:
-    return None if value is None else count(value)
+def _above(low: float) -> Check:
+    return lambda value: _real(value) or (None if value >= low else f"must be at least {low:g}")
 
 
-def optional_non_negative(value: Any) -> str | None:
-    return None if value is None else non_negative(value)
+def _or_none(check: Check) -> Check:
+    """`check`, or None (a field's 'not set')."""
+    return lambda value: None if value is None else check(value)
+
+
+# the fields' checks with their upper bounds (what each bound stands for is in its reason, above)
+length = at_most(REACH_M, REACH_WHY, unit=" m")
+length_or_0 = at_most(REACH_M, REACH_WHY, non_negative, " m")
+duration = at_most(PHASE_S, PHASE_WHY, unit=" s")
+duration_or_0 = at_most(PHASE_S, PHASE_WHY, non_negative, " s")
+force = at_most(FORCE_N, FORCE_WHY, unit=" N")
+jaw_length = at_most(JAWS_M, JAWS_WHY, unit=" m")
+jaw_length_or_0 = at_most(JAWS_M, JAWS_WHY, non_negative, " m")
+predictions = at_most(PREDICTIONS_MAX, PREDICTIONS_WHY, count)
 
 
 def _object_ids(value: Any) -> str | None:
@@ -141,6 +196,8 @@ def _perturbations(value: Any) -> str | None:
 
     if not isinstance(value, tuple):
         return "must be a tuple of (name, value) pairs"
+    if len(value) > MAX_PERTURBATIONS:
+        return f"must hold at most {MAX_PERTURBATIONS} interferences ({PERTURBATIONS_WHY})"
     for item in value:
         if not (isinstance(item, tuple) and len(item) == 2):
             return f"{item!r} is not a (name, value) pair"
@@ -191,21 +248,22 @@ class _Checked:
 class ScoringConfig(_Checked):
     """What counts as a successful grasp and how the other outcomes are told apart."""
 
-    lift_height_m: float = spec(0.10, positive)  # the target's centre of mass must rise this much above its rest
-    hold_s: float = spec(2.0, positive)  # ... and stay there this long with both jaws touching it
-    lifted_min_m: float = spec(0.02, positive)  # rising at least this much counts as "was lifted" (slipped vs missed)
+    lift_height_m: float = spec(0.10, length)  # the target's centre of mass must rise this much above its rest
+    hold_s: float = spec(2.0, duration)  # ... and stay there this long with both jaws touching it
+    lifted_min_m: float = spec(0.02, length)  # rising at least this much counts as "was lifted" (slipped vs missed)
     # the next three explain a FAILED attempt as a collision (a success stays a success whatever it touched):
-    push_limit_m: float = spec(0.03, positive)  # the target moved more than this before the jaws closed
-    table_force_limit_n: float = spec(5.0, positive)  # robot-table contact force above this before closing
-    strike_force_limit_n: float = spec(20.0, positive)  # pressing on the target this hard before closing
+    push_limit_m: float = spec(0.03, length)  # the target moved more than this before the jaws closed
+    table_force_limit_n: float = spec(5.0, force)  # robot-table contact force above this before closing
+    strike_force_limit_n: float = spec(20.0, force)  # pressing on the target this hard before closing
     # the protective stop: the robot's net contact force on everything it touches above this, in any phase, halts
     # the arm and ends the attempt as a collision (cobots' factory tool-force level: about 150 N quasi-static)
-    protective_stop_n: float = spec(150.0, positive)
+    protective_stop_n: float = spec(150.0, force)
     # transport-and-shake after the lift (on: the hold is judged after it): the TCP swings along world x
     shake: Literal["off", "on"] = spec("off", one_of(lambda: ("off", "on")), lambda: ("off", "on"))
-    shake_amplitude_m: float = spec(0.05, positive)  # +- this far from the lifted pose
-    shake_hz: float = spec(2.0, positive)  # lowered where a joint would pass its speed limit (the record says so)
-    shake_s: float = spec(2.0, positive)  # how long the swing lasts, its smooth start and stop included
+    shake_amplitude_m: float = spec(0.05, length)  # +- this far from the lifted pose
+    # lowered where a joint would pass its speed limit (the record says so)
+    shake_hz: float = spec(2.0, at_most(SHAKE_HZ_MAX, SHAKE_HZ_WHY, unit=" Hz"))
+    shake_s: float = spec(2.0, duration)  # how long the swing lasts, its smooth start and stop included
 
     def _check_together(self) -> None:
         if self.lifted_min_m >= self.lift_height_m:
@@ -218,51 +276,66 @@ class ScoringConfig(_Checked):
 class ExecutionConfig(_Checked):
     """How a GraspPose is executed: waypoints, speeds and the gripper."""
 
-    grip_force_n: float = spec(40.0, positive)  # the force each jaw presses a grasped object with (2F-85: 20-235 N)
-    approach_height_m: float = spec(0.10, positive)  # the pre-grasp waypoint sits this far above the grasp
-    grasp_depth_m: float = spec(0.02, non_negative)  # the TCP goes this far below the top surface seen under it
+    # the force each jaw presses a grasped object with (2F-85: 20-235 N)
+    grip_force_n: float = spec(40.0, at_most(GRIP_FORCE_N, GRIP_FORCE_WHY, unit=" N"))
+    approach_height_m: float = spec(0.10, length)  # the pre-grasp waypoint sits this far above the grasp
+    grasp_depth_m: float = spec(0.02, length_or_0)  # the TCP goes this far below the top surface seen under it
     # lowest TCP height above the desk: the fingertips' depth under the TCP (the gripper MJCF) plus 4 mm
-    fingertip_clearance_m: float = spec(round(gripper_facts().fingertip_below_tcp_m + 0.004, 6), non_negative)
-    palm_above_tcp_m: float = spec(gripper_facts().palm_above_tcp_m, positive)  # the palm's underside over the TCP
-    palm_clearance_m: float = spec(0.008, non_negative)  # the palm stays this far above the highest surface below
-    lift_m: float = spec(0.15, positive)  # how far the TCP rises after closing (more than lift_height_m)
-    opening_margin_m: float = spec(0.01, non_negative)  # jaws open this much wider than the predicted opening
-    min_opening_m: float = spec(0.01, positive)
-    max_opening_m: float = spec(gripper_facts().max_opening_m, positive)  # the gripper MJCF's jaw range, twice
+    fingertip_clearance_m: float = spec(round(gripper_facts().fingertip_below_tcp_m + 0.004, 6), length_or_0)
+    palm_above_tcp_m: float = spec(gripper_facts().palm_above_tcp_m, length)  # the palm's underside over the TCP
+    palm_clearance_m: float = spec(0.008, length_or_0)  # the palm stays this far above the highest surface below
+    lift_m: float = spec(0.15, length)  # how far the TCP rises after closing (more than lift_height_m)
+    opening_margin_m: float = spec(0.01, jaw_length_or_0)  # jaws open this much wider than the predicted opening
+    min_opening_m: float = spec(0.01, jaw_length)
+    max_opening_m: float = spec(JAWS_M, jaw_length)  # the gripper MJCF's jaw range, twice
     # peak joint speed of the interpolated moves; a robot's own lower limits (RobotSpec.joint_speed_limits_rad_s) win
-    joint_speed_rad_s: float = spec(1.2, positive)
-    min_move_s: float = spec(0.6, positive)
-    descend_s: float = spec(0.8, positive)
-    lift_s: float = spec(1.0, positive)
-    settle_s: float = spec(0.2, non_negative)  # after each move, the servos settle before the next phase
+    joint_speed_rad_s: float = spec(1.2, at_most(JOINT_SPEED_MAX, JOINT_SPEED_WHY, unit=" rad/s"))
+    min_move_s: float = spec(0.6, duration)
+    descend_s: float = spec(0.8, duration)
+    lift_s: float = spec(1.0, duration)
+    settle_s: float = spec(0.2, duration_or_0)  # after each move, the servos settle before the next phase
     # the opening shrinks at this rate while the jaws close (both jaws together; each jaw moves at half of it)
-    close_speed_m_s: float = spec(0.1, positive)  # a 2F-85 closes at 20-150 mm/s
-    close_max_s: float = spec(5.0, positive)  # the jaws close until they stall, for at most this long
-    stall_speed_m_s: float = spec(0.002, positive)  # jaw speed below which the jaws count as stalled
+    close_speed_m_s: float = spec(0.1, at_most(CLOSE_SPEED_MAX, CLOSE_SPEED_WHY, unit=" m/s"))  # 2F-85: 20-150 mm/s
+    close_max_s: float = spec(5.0, duration)  # the jaws close until they stall, for at most this long
+    stall_speed_m_s: float = spec(0.002, at_most(CLOSE_SPEED_MAX, STALL_WHY, unit=" m/s"))  # slower jaws: stalled
     # policy.predict longer than this is the attempt's policy_error and the run goes on (a hang, not slowness:
     # a CPU network's first call, which builds its kernels, takes seconds)
-    policy_timeout_s: float = spec(60.0, positive)
-    ik_position_tol_m: float = spec(0.002, positive)
-    ik_rotation_tol_rad: float = spec(0.02, positive)
-    ik_max_iters: int = spec(200, count)
-    ik_min_link_height_m: float = spec(0.06, finite)  # an IK solution with a link (elbow, wrist) lower is refused
-    descend_waypoints: int = spec(5, count)  # Cartesian waypoints along the descent and the lift: both stay straight
-    control_period_steps: int = spec(5, count)  # actuator targets are updated every 5 physics steps (100 Hz at 2 ms)
+    policy_timeout_s: float = spec(60.0, at_most(POLICY_TIMEOUT_MAX_S, POLICY_TIMEOUT_WHY, unit=" s"))
+    # a spawned worker's address-space limit (RLIMIT_AS) in MB, None for none; set, every attempt runs in a spawned
+    # worker (one even for --workers 1), whose death or MemoryError costs only its attempt (protocol/backends.py);
+    # a worker needs about 1.4 GB with the oracle and 1.9-2.1 GB with GG-CNN: 3000 leaves a margin
+    worker_memory_mb: int | None = spec(
+        None,
+        lambda v: None
+        if v is None
+        else count(v) or (None if 256 <= v <= 1 << 20 else "must be 256 to 1,048,576 MB: a worker needs 1.4-2 GB"),
+    )
+    ik_position_tol_m: float = spec(0.002, at_most(0.05, "5 cm off is another grasp, not a tolerance", unit=" m"))
+    ik_rotation_tol_rad: float = spec(0.02, at_most(0.5, "30 degrees off the target is another grasp", unit=" rad"))
+    ik_max_iters: int = spec(200, at_most(100_000, "each is a solve, and the default converges in tens", count))
+    # an IK solution with a link (elbow, wrist) lower is refused
+    ik_min_link_height_m: float = spec(0.06, at_most(REACH_M, REACH_WHY, _above(-REACH_M), " m"))
+    # Cartesian waypoints along the descent and the lift: both stay straight
+    descend_waypoints: int = spec(5, at_most(1000, "one a millimetre along a metre", count))
+    # actuator targets are updated every 5 physics steps (100 Hz at 2 ms)
+    control_period_steps: int = spec(5, at_most(500, "an update a simulated second no longer controls a move", count))
     # closed loop (graspsim.control.closed_loop): the wrist camera re-renders and the policy re-predicts during the
     # approach, every 1/replan_hz s of simulated time and no sooner than latency_s after the last prediction
     mode: ExecutionMode = spec("open-loop", one_of(lambda: EXECUTION_MODES), lambda: EXECUTION_MODES)
-    replan_hz: float = spec(10.0, positive)
-    latency_s: float | None = spec(None, optional_non_negative)  # None: each prediction's measured inference time
-    jump_m: float = spec(0.04, positive)  # a re-predicted target farther than this from the current one is a jump
-    jump_deg: float = spec(30.0, positive)  # ... or turned more than this (mod 180 degrees)
-    confirm_n: int = spec(2, count)  # a jump is taken once this many consecutive predictions agree on it
-    filter_n: int = spec(3, count)  # the target is the median of the last filter_n accepted predictions
-    approach_max_s: float = spec(6.0, positive)  # the closed-loop approach gives up re-planning after this long
+    replan_hz: float = spec(10.0, at_most(100.0, "faster than the cameras stream: 30-90 frames a second", unit=" Hz"))
+    latency_s: float | None = spec(None, _or_none(duration_or_0))  # None: each prediction's measured inference time
+    jump_m: float = spec(0.04, length)  # a re-predicted target farther than this from the current one is a jump
+    # ... or turned more than this (mod 180 degrees)
+    jump_deg: float = spec(30.0, at_most(90.0, "angles compare mod 180 degrees: none differ by more", unit=" degrees"))
+    confirm_n: int = spec(2, predictions)  # a jump is taken once this many consecutive predictions agree on it
+    filter_n: int = spec(3, predictions)  # the target is the median of the last filter_n accepted predictions
+    approach_max_s: float = spec(6.0, duration)  # the closed-loop approach gives up re-planning after this long
     # re-predictions stop once the wrist camera is this close above the grasp: nearer, its view has left the scale
     # the network learnt and the camera's minimum range starts to cut the object (the rest of the approach is blind)
-    replan_floor_m: float = spec(0.30, positive)
-    approach_speed_m_s: float = spec(0.25, positive)  # the closed-loop TCP's peak Cartesian speed
-    settle_m: float = spec(0.01, positive)  # at the floor the arm waits until filter_n accepted targets lie this close
+    replan_floor_m: float = spec(0.30, length)
+    # the closed-loop TCP's peak Cartesian speed
+    approach_speed_m_s: float = spec(0.25, at_most(3.0, "faster than a cobot's tool moves", unit=" m/s"))
+    settle_m: float = spec(0.01, length)  # at the floor the arm waits until filter_n accepted targets lie this close
 
     def _check_together(self) -> None:
         if self.min_opening_m >= self.max_opening_m:
@@ -286,11 +359,13 @@ class SceneConfig(_Checked):
     objects: str = spec("primitives", non_empty)  # a set name or .toml path: whether it exists is checked on load
     layout: Layout = spec("single", one_of(lambda: LAYOUTS), lambda: LAYOUTS)
     light: str = spec("normal", one_of(light_level_names), light_level_names)  # normal, or RLGD's levels A > B > C > D
-    light_scale: float = spec(1.0, non_negative)  # multiplies the level's light source, for continuous sweeps
-    settle_s: float = spec(0.5, non_negative)  # objects fall the last millimetres and come to rest before capture
-    clutter_count: int = spec(5, count)  # the clutter layout drops between clutter_count and clutter_max objects
-    clutter_max: int = spec(10, count)
-    clutter_settle_s: float = spec(1.5, non_negative)  # a dropped pile needs longer to come to rest
+    # multiplies the level's light source, for continuous sweeps
+    light_scale: float = spec(1.0, at_most(LIGHT_SCALE_MAX, LIGHT_SCALE_WHY, non_negative))
+    settle_s: float = spec(0.5, duration_or_0)  # objects fall the last millimetres and come to rest before capture
+    # the clutter layout drops between clutter_count and clutter_max objects
+    clutter_count: int = spec(5, at_most(CLUTTER_MAX, CLUTTER_WHY, count))
+    clutter_max: int = spec(10, at_most(CLUTTER_MAX, CLUTTER_WHY, count))
+    clutter_settle_s: float = spec(1.5, duration_or_0)  # a dropped pile needs longer to come to rest
     target_rule: str = spec(DEFAULT_TARGET_RULE, _target_rule)  # clutter: nearest_centre | topmost | class:FAMILY
     # clutter with class:FAMILY: the pile holds two or more of the family (where the set has them), stood side by
     # side with 0-0.5 mm between their footprints, so they settle touching (experiment 2 of the DrGNet paper)
@@ -299,12 +374,12 @@ class SceneConfig(_Checked):
     # object gets a near-equal share; blocks: attempts_per_object consecutive attempts per object, objects in
     # order (LAH-Net's 20 objects x 10 attempts), then around again
     schedule: Schedule = spec("round_robin", one_of(lambda: SCHEDULES), lambda: SCHEDULES)
-    attempts_per_object: int | None = spec(None, optional_count)  # blocks only
+    attempts_per_object: int | None = spec(None, _or_none(at_most(MAX_ATTEMPTS, ATTEMPTS_WHY, count)))  # blocks
     object_ids: tuple[str, ...] = spec((), _object_ids)  # only these objects of the set, in this order; (): all
     # a moving target: during the approach a hidden pusher under the desk slides the target push_m along a direction
     # and turns it push_deg, at a moment drawn from the attempt's seed (graspsim.control.closed_loop.Push)
-    push_m: float = spec(0.0, non_negative)
-    push_deg: float = spec(0.0, non_negative)
+    push_m: float = spec(0.0, length_or_0)
+    push_deg: float = spec(0.0, at_most(360.0, "a whole turn", non_negative, " degrees"))
 
     @cached_property
     def target(self) -> TargetRule:

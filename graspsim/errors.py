@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import difflib
+import unicodedata
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
@@ -19,8 +20,40 @@ class SpecError(GraspsimError, ValueError):
 
     def __init__(self, source: str, field: str, value: object, reason: str) -> None:
         self.source, self.field, self.value, self.reason = source, field, value, reason
-        named = f"{field} {value!r}" if field.startswith("-") else f"field '{field}' = {value!r}"  # a flag as typed
+        shown = shown_value(value)
+        named = f"{field} {shown}" if field.startswith("-") else f"field '{field}' = {shown}"  # a flag as typed
         super().__init__(f"{source}: {named}: {reason}")
+
+
+MAX_SHOWN_CHARS = 200  # a value echoed in a message: a 50 MB description is not printed whole
+
+
+def shown_value(value: object) -> str:
+    """repr(value) (control characters escaped), cut to MAX_SHOWN_CHARS with its length said."""
+    text = repr(value)
+    if len(text) <= MAX_SHOWN_CHARS:
+        return text
+    size = len(value) if isinstance(value, (str, bytes)) else len(text)
+    return f"{text[: MAX_SHOWN_CHARS - 40]}... ({size:,} characters)"
+
+
+def is_control_character(char: str) -> bool:
+    """C0/C1 controls (ESC, CR, BEL, ...) and format characters (bidi overrides), which can rewrite a terminal."""
+    return unicodedata.category(char) in ("Cc", "Cf")
+
+
+def escape_controls(text: str) -> str:
+    """`text` with every control character written as repr writes it (\\x1b, \\u202e): a hostile path or value
+    echoed in a message cannot move the cursor, clear the screen or reorder what the user reads."""
+    if not any(is_control_character(c) for c in text):
+        return text
+    return "".join(repr(c)[1:-1] if is_control_character(c) else c for c in text)
+
+
+def shown_path(path: object) -> str:
+    """A path as a message prints it: as it is, or quoted and escaped (repr) where it holds a control character."""
+    text = str(path)
+    return repr(text) if any(is_control_character(c) for c in text) else text
 
 
 class PolicyError(GraspsimError):

@@ -31,7 +31,7 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any, Protocol
 
-from graspsim.errors import PolicyError
+from graspsim.errors import PolicyError, is_control_character
 from graspsim.grasp import GraspPrediction
 from graspsim.registry import registered_policies
 from graspsim.sensors.observation import Observation
@@ -73,10 +73,32 @@ def policy_slug(ref: PolicyRef) -> str:
     return slug("+".join([name, *(f"{key}={value}" for key, value in ref.args)]))
 
 
+# what a run records of the command line's policy (run.json, summary.json, every table's header): a path or a
+# name, never a document, and no control characters (which would rewrite the terminal of whoever reads it)
+MAX_POLICY_TEXT_CHARS = 4096  # the longest path Linux opens
+MAX_POLICY_ARGS = 64
+POLICY_TEXT_WHY = "the longest path Linux opens; run.json, summary.json and every table's header record it"
+
+
+def check_policy_text(text: str, flag: str) -> None:
+    """PolicyError unless `text` (a --policy or a --policy-arg as typed) is a size a record holds, without
+    control characters."""
+    if len(text) > MAX_POLICY_TEXT_CHARS:
+        raise PolicyError(
+            f"{flag} {text[:60]!r}... ({len(text):,} characters): at most {MAX_POLICY_TEXT_CHARS:,} ({POLICY_TEXT_WHY})"
+        )
+    control = next((c for c in text if is_control_character(c)), None)
+    if control is not None:
+        raise PolicyError(f"{flag} {text!r}: holds the control character {control!r}, which no policy or value needs")
+
+
 def parse_policy_args(pairs: Sequence[str]) -> tuple[tuple[str, Any], ...]:
     """`key=value` strings; values that parse as int, float or bool become those."""
+    if len(pairs) > MAX_POLICY_ARGS:
+        raise PolicyError(f"--policy-arg given {len(pairs)} times: at most {MAX_POLICY_ARGS} (no factory takes more)")
     out = []
     for pair in pairs:
+        check_policy_text(pair, "--policy-arg")
         if "=" not in pair:
             raise PolicyError(f"--policy-arg {pair!r}: expected key=value")
         key, raw = pair.split("=", 1)

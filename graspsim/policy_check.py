@@ -9,6 +9,9 @@ height with one box-shaped bump in the work area.  A map network's forward is al
 input kind and size, so a wrong output count or shape is named as such, not as an unpacking error.
 
 The probe checks what a policy returns (its types), not how good a grasp is: values are the attempts' business.
+It runs under the attempts' own time limit (ExecutionConfig.policy_timeout_s, enforced as the attempts enforce
+it: graspsim.protocol.attempt.call_with_time_limit), so a policy that hangs is refused at load in that time,
+not after a silent wait, and before any attempt runs.
 """
 
 from __future__ import annotations
@@ -230,15 +233,30 @@ def _output_problem(outputs: object, size: int) -> str | None:
     return None
 
 
-def check_map_network(policy: Any, obs: Observation, spec: str) -> None:
-    """forward(x) on the tensor the adapter builds from the probe observation: its outputs against the
-    contract, and a channel mismatch named as the input kind to set."""
+def _timed_out(spec: str, call: str, limit_s: float) -> PolicyError:
+    return PolicyError(
+        f"--policy {spec!r}: {call} ran past the {limit_s:g} s limit on the probe observation at load, so no attempt"
+        " ran; raise the limit with --policy-timeout S (a protocol's [execution] policy_timeout_s) if it is slow,"
+        " not hung"
+    )
+
+
+def check_map_network(policy: Any, obs: Observation, spec: str, limit_s: float = math.inf) -> None:
+    """forward(x) on the tensor the adapter builds from the probe observation, within `limit_s` seconds: its
+    outputs against the contract, and a channel mismatch named as the input kind to set."""
     import torch
+
+    from graspsim.protocol.attempt import PolicyTimeout, call_with_time_limit
+
+    def forward(x: Any) -> Any:
+        with torch.no_grad():  # inside the call: a watchdog's thread has its own grad mode
+            return policy.module(x)
 
     x, _ = policy.network_input(obs)
     try:
-        with torch.no_grad():
-            outputs = policy.module(x)
+        outputs = forward(x) if math.isinf(limit_s) else call_with_time_limit(forward, x, limit_s)
+    except PolicyTimeout:
+        raise _timed_out(spec, "forward(x)", limit_s) from None
     except Exception as exc:
         raise _forward_failed(policy, x, exc, spec) from exc
     problem = _output_problem(outputs, policy.input_size)
@@ -256,16 +274,21 @@ def is_map_network(policy: object) -> bool:
 
 def check_policy(policy: Any, config: AttemptConfig, spec: str) -> None:
     """Raise PolicyError unless the policy takes a probe observation of the protocol's camera and returns
-    what the contract says (for a map network, its forward's outputs too)."""
+    what the contract says (for a map network, its forward's outputs too) within the per-attempt time limit."""
+    from graspsim.protocol.attempt import PolicyTimeout, call_with_time_limit
+
     needs = _check_needs(policy, spec)
     obs = probe_observation(config, needs)
+    limit_s = config.execution.policy_timeout_s
     if is_map_network(policy):
         # the user's part of a map network is its forward; predict around it is graspsim's adapter, so one
         # forward (which for a large network costs seconds on a CPU) is the whole check
-        check_map_network(policy, obs, spec)
+        check_map_network(policy, obs, spec, limit_s)
         return
     try:
-        raw = policy.predict(obs)
+        raw = call_with_time_limit(policy.predict, obs, limit_s)
+    except PolicyTimeout:
+        raise _timed_out(spec, "predict()", limit_s) from None
     except Exception as exc:
         raise PolicyError(
             f"--policy {spec!r}: predict() raised {_last_line(exc)} on a probe observation (a desk with one box,"

@@ -19,7 +19,16 @@ from pathlib import Path
 import pytest
 
 from graspsim import cli
-from graspsim.cli import _light_levels, _non_negative_int, _positive_int, build_parser, main
+from graspsim.cli import (
+    _attempt_count,
+    _attempt_index,
+    _light_levels,
+    _non_negative_int,
+    _positive_int,
+    _worker_count,
+    build_parser,
+    main,
+)
 from graspsim.commands import dataset as dataset_command
 from graspsim.commands import evaluate as evaluate_command
 from graspsim.commands import train as train_command
@@ -69,17 +78,21 @@ TEXT_CASES: dict[str, tuple[str, ...]] = {
 }
 # out-of-range numbers for float config flags (a float that parses but that the config refuses)
 FLOAT_CASES: dict[str, tuple[str, ...]] = {
-    "--light-scale": ("-1", "nan"),
-    "--grip-force": ("-5", "0", "nan", "inf"),
+    "--light-scale": ("-1", "nan", "1000"),  # 1000: past any light (a hundredfold lifts level D to a lit room's)
+    "--grip-force": ("-5", "0", "nan", "inf", "500"),  # 500 N: past the 2F-85's 235 N
     "--close-speed": ("0", "0.01", "0.5", "nan"),  # outside the 2F-85's 20-150 mm/s
     "--lift-height": ("-1", "0", "0.5"),  # 0.5 m: above the arm's own lift
-    "--hold": ("-1", "0", "nan"),
-    "--protective-stop": ("-1", "0", "nan"),
+    "--hold": ("-1", "0", "nan", "1000"),  # 1000 s: a minute is already 30,000 physics steps
+    "--protective-stop": ("-1", "0", "nan", "100000"),  # 100 kN: past any cobot's strength
+    "--policy-timeout": ("-1", "0", "nan", "100000"),  # 100,000 s: a limit catches a hang, an hour at most
     "--test-fraction": ("-0.1", "1", "nan"),
 }
 # bad values by the flag's argparse type
 TYPE_CASES: dict[object, tuple[str, ...]] = {
     _positive_int: ("abc", "0", "-2", "1.5"),
+    _attempt_count: ("abc", "0", "-2", "1.5", "1000000000"),  # 10^9: more than a million attempts
+    _attempt_index: ("abc", "-1", "2.5", "1000000"),  # no run holds attempt 10^6
+    _worker_count: ("abc", "0", "-2", "1.5", "100000"),  # past 4 per core on any machine
     _non_negative_int: ("abc", "-1", "2.5"),
     float: ("abc",),
     _light_levels: ("normal,Z", "", "bright"),

@@ -46,7 +46,7 @@ def _add_check(sub: Any) -> None:
     )
     check.add_argument(
         "--attempts",
-        type=cli._positive_int,
+        type=cli._attempt_count,
         default=None,
         metavar="N",
         help="attempts to run (default: the protocol's); a baseline holding these indices pairs them",
@@ -59,10 +59,18 @@ def _add_check(sub: Any) -> None:
     )
     check.add_argument(
         "--workers",
-        type=cli._positive_int,
+        type=cli._worker_count,
         default=1,
         metavar="N",
         help="processes running attempts (outcomes do not depend on it)",
+    )
+    check.add_argument(
+        "--policy-timeout",
+        type=float,
+        default=None,
+        metavar="S",
+        help="seconds a prediction may take, the check at load too (default: the protocol's [execution] "
+        "policy_timeout_s); laid over the protocol, so a baseline made under another limit is not paired",
     )
     check.add_argument(
         "--update-baseline",
@@ -115,7 +123,8 @@ def cmd_check(args: argparse.Namespace) -> int:
     try:
         if args.update_baseline:
             check.refuse_other_protocol(baseline, dict(request.protocol), flag="--baseline")
-        summary, records = check.run_candidate(request, out, args.workers, on_record, on_start)
+        workers = cli.used_workers(args.workers, request.attempts)
+        summary, records = check.run_candidate(request, out, workers, on_record, on_start)
     finally:
         for bar in bars:
             bar.close()
@@ -137,7 +146,13 @@ def _request(args: argparse.Namespace) -> Any:
     from graspsim.protocol.protocol_file import load_protocol
 
     protocol = load_protocol(args.protocol, flag="--protocol")
-    return protocol.request(cli._policy_ref(args), args.attempts)
+    if args.policy_timeout is not None:
+        try:
+            protocol = protocol.with_overrides({"execution.policy_timeout_s": args.policy_timeout}, "command line")
+        except SpecError as exc:
+            raise SpecError("command line", "--policy-timeout", exc.value, exc.reason) from None
+    attempts = args.attempts or cli.protocol_attempts(protocol)
+    return protocol.request(cli._policy_ref(args), attempts)
 
 
 def _replay_request(args: argparse.Namespace) -> tuple[Any, Any]:

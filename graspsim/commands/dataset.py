@@ -41,7 +41,7 @@ def add(sub: Any) -> None:
     generate.add_argument(
         "--seed", type=cli._non_negative_int, default=0, metavar="N", help="scene i is attempt (seed, i)"
     )
-    generate.add_argument("--workers", type=cli._positive_int, default=2, metavar="N", help="worker processes")
+    generate.add_argument("--workers", type=cli._worker_count, default=2, metavar="N", help="worker processes")
     generate.add_argument(
         "--out", required=True, help="the dataset folder (an existing one of the same settings resumes)"
     )
@@ -50,7 +50,7 @@ def add(sub: Any) -> None:
     agreement = actions.add_parser("agreement", description=AGREEMENT_HELP, help=AGREEMENT_HELP)
     agreement.add_argument("--data", required=True, help="the dataset folder")
     agreement.add_argument("--grasps", type=cli._positive_int, default=500, metavar="N", help="grasps re-executed")
-    agreement.add_argument("--workers", type=cli._positive_int, default=2, metavar="N", help="worker processes")
+    agreement.add_argument("--workers", type=cli._worker_count, default=2, metavar="N", help="worker processes")
     agreement.add_argument("--seed", type=cli._non_negative_int, default=0, metavar="N", help="which grasps")
     agreement.add_argument("--out", help="write the result as JSON here")
     agreement.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -12,7 +12,7 @@ from typing import Any
 from graspsim import cli
 from graspsim.config import AttemptConfig
 from graspsim.errors import SpecError
-from graspsim.policy import PolicyRef
+from graspsim.policy import PolicyRef, check_policy_text
 
 DEFAULT_ATTEMPTS = 200
 ALL_LIGHTS = ("normal", "A", "B", "C", "D")
@@ -111,7 +111,7 @@ def _add_run_flags(parser: argparse.ArgumentParser) -> None:
     """How every cell runs: attempts, seed, workers, where, and how it reports."""
     parser.add_argument(
         "--attempts",
-        type=cli._positive_int,
+        type=cli._attempt_count,
         default=None,
         metavar="N",
         help=f"attempts per cell, may grow on resume (default: the protocol's, else {DEFAULT_ATTEMPTS})",
@@ -125,7 +125,7 @@ def _add_run_flags(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--workers",
-        type=cli._positive_int,
+        type=cli._worker_count,
         default=1,
         metavar="N",
         help="processes running attempts, kept for every cell",
@@ -143,6 +143,7 @@ def _add_run_flags(parser: argparse.ArgumentParser) -> None:
 
 
 def _policies(text: str) -> tuple[PolicyRef, ...]:
+    check_policy_text(text, "--policy")
     specs = list(dict.fromkeys(spec.strip() for spec in text.split(",") if spec.strip()))
     if not specs:
         raise SpecError("command line", "--policy", text, "expected one or more policies, P1,P2,...")
@@ -222,14 +223,18 @@ def sweep_request(args: argparse.Namespace) -> Any:
             args.attempts or DEFAULT_ATTEMPTS,
             0 if args.seed is None else args.seed,
         )
+    from graspsim.protocol.request import check_protocol_text
+
+    identity = protocol.identity()
+    check_protocol_text(identity)  # run.json and summary.json of every cell record it whole
     return SweepRequest(
         protocol.base,
         policies,
         tuple(protocol.lights),
         sets,
-        args.attempts or protocol.attempts,
+        args.attempts or cli.protocol_attempts(protocol),
         protocol.seed,
-        protocol=protocol.identity(),
+        protocol=identity,
     )
 
 
@@ -281,7 +286,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     total = len(request.cells()) * request.attempts
     on_start, on_record, bars = _progress(args, out, total)
     try:
-        summary = run_sweep(request, out, workers=args.workers, on_record=on_record, on_start=on_start)
+        workers = cli.used_workers(args.workers, request.attempts)
+        summary = run_sweep(request, out, workers=workers, on_record=on_record, on_start=on_start)
     finally:
         for bar in bars:
             bar.close()

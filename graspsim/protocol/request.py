@@ -8,11 +8,17 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from graspsim.config import AttemptConfig, field_default
+from graspsim.config import ATTEMPTS_WHY, MAX_ATTEMPTS, AttemptConfig, field_default
 from graspsim.errors import SpecError
 from graspsim.policy import PolicyRef
 
 ADHOC = "adhoc"  # the protocol of a run described by flags alone
+# the text of a protocol that run.json and summary.json record whole (protocol_file.py checks the file's fields
+# against these; a request is checked again here, whatever built it)
+MAX_DESCRIPTION_CHARS = 10_000
+DESCRIPTION_WHY = "a paragraph or two: run.json and summary.json record it whole"
+MAX_NAME_CHARS = 100
+NAME_WHY = "it names run directories, and a file name holds 255 bytes"
 # config fields added after run.json files were first written: recorded only where they differ from their default,
 # so a run directory written before them still resumes (its run.json lacks them, and so does this identity), and
 # a protocol's sha256 (and so every committed baseline, tests/baselines/) stays what it was: a new config field
@@ -57,6 +63,15 @@ class RunRequest:
     seed: int
     protocol: str | Mapping[str, Any] = ADHOC
 
+    def __post_init__(self) -> None:
+        """The bounds a run directory depends on, whatever built the request (flags, a protocol file, Python):
+        checked before run_protocol claims a directory."""
+        check_attempts(self.attempts, "RunRequest", "attempts")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise SpecError("RunRequest", "seed", self.seed, "must be a whole number, zero or more")
+        if not isinstance(self.protocol, str):
+            check_protocol_text(self.protocol)
+
     def identity(self) -> dict[str, Any]:
         """What run.json records; all but journal.GROWABLE_KEYS (attempts) must match for a directory to resume."""
         return {
@@ -96,9 +111,46 @@ class RunRequest:
             raise SpecError(source, "run.json", type(exc).__name__, f"not a graspsim run.json: {exc}") from None
 
 
+def attempts_problem(attempts: Any) -> str | None:
+    """Why a run's count of attempts is refused, or None: a whole number from 1 to MAX_ATTEMPTS."""
+    if isinstance(attempts, bool) or not isinstance(attempts, int):
+        return "must be a whole number"
+    if attempts < 1:
+        return "must be at least 1"
+    return None if attempts <= MAX_ATTEMPTS else f"must be at most {MAX_ATTEMPTS:,} ({ATTEMPTS_WHY})"
+
+
+def check_attempts(attempts: Any, source: str, field: str) -> None:
+    """SpecError(source, field) unless `attempts` is a run's count: before any directory is claimed, since a
+    directory grown to a count then refuses any smaller one."""
+    problem = attempts_problem(attempts)
+    if problem:
+        raise SpecError(source, field, attempts, problem)
+
+
+def check_protocol_text(identity: Mapping[str, Any]) -> None:
+    """A protocol identity's name and description within the sizes run.json records (naming the protocol's file)."""
+    source = str(identity.get("file") or f"protocol {str(identity.get('name'))[:MAX_NAME_CHARS]!r}")
+    for key, most, why in (("name", MAX_NAME_CHARS, NAME_WHY), ("description", MAX_DESCRIPTION_CHARS, DESCRIPTION_WHY)):
+        text = identity.get(key)
+        if isinstance(text, str) and len(text) > most:
+            raise SpecError(source, key, text, f"must be at most {most:,} characters ({why})")
+
+
 def _protocol_of(recorded: Any) -> str | dict[str, Any]:
     """run.json's protocol: a protocol file's identity (a JSON object), or a name ("adhoc" in older files)."""
     return dict(recorded) if isinstance(recorded, dict) else str(recorded)
 
 
-__all__ = ["ADHOC", "LATE_FIELDS", "RunRequest", "config_identity"]
+__all__ = [
+    "ADHOC",
+    "LATE_FIELDS",
+    "MAX_ATTEMPTS",
+    "MAX_DESCRIPTION_CHARS",
+    "MAX_NAME_CHARS",
+    "RunRequest",
+    "attempts_problem",
+    "check_attempts",
+    "check_protocol_text",
+    "config_identity",
+]

@@ -143,9 +143,12 @@ def untrained_policy(name: str, seed: int = 0, oracle_mask: bool = False, top_k:
 def _checked_payload(arch: Architecture, input_kind: str, name: str, path: Path) -> dict[str, Any]:
     """The checkpoint, its state_dicts decoded to float32 from the codec its "weights" key names
     (graspsim.checkpoint: float32, float16 or int8 per channel), refused if it is another network's."""
-    from graspsim.checkpoint import decode_payload_state_dicts
+    from graspsim.checkpoint import CheckpointError, decode_payload_state_dicts, read_checkpoint
 
-    payload = torch.load(path, map_location="cpu", weights_only=True)
+    try:
+        payload = read_checkpoint(path)  # weights only; a file that fails is one sentence naming it and why
+    except CheckpointError as exc:
+        raise PolicyError(f"policy {name!r}: {exc}") from None
     if not isinstance(payload, dict) or "state_dict" not in payload:
         raise PolicyError(f"policy {name!r}: checkpoint {path} is not a dict with a 'state_dict'")
     try:
