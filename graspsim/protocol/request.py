@@ -27,6 +27,7 @@ LATE_FIELDS: dict[str, tuple[str, ...]] = {
     "scene": ("schedule", "attempts_per_object", "object_ids", "class_touching", "push_m", "push_deg"),
     "execution": (
         "policy_timeout_s",
+        "worker_memory_mb",
         "mode",
         "replan_hz",
         "latency_s",
