@@ -156,7 +156,7 @@ class RecordCheck:
     def _index(self, rec: Record) -> tuple[str, str] | None:
         index = rec.get("index")
         if "index" not in rec:
-            return "index", "no 'index': not a record"
+            return "no-index", "no 'index': not a record"
         if not isinstance(index, int) or isinstance(index, bool):
             return "index", f"index {_shown(index)} is not an integer"
         if index < 0 or (self.attempts is not None and index >= self.attempts):
