@@ -9,10 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from graspsim.atomic import FolderHeldError
 from graspsim.cli import main
 from graspsim.config import AttemptConfig, SceneConfig
 from graspsim.dataset.generate import GenerateRequest, SceneLabeller, generate, image_split, object_split
-from graspsim.dataset.store import Dataset, decode_depth, encode_depth, rectangles, scene_dir
+from graspsim.dataset.store import Dataset, decode_depth, encode_depth, held, rectangles, scene_dir
 from graspsim.errors import SpecError
 from graspsim.protocol.rig import Rig
 
@@ -124,3 +125,10 @@ def test_a_clutter_scene_labels_every_object_on_the_desk_in_the_whole_pile(tmp_p
     assert len(labelled) >= 2 and labelled <= {o["object_id"] for o in labels["objects"]}
     assert any(g["success"] for g in labels["grasps"])
     assert all(g["category"] != "sim_unstable" for g in labels["grasps"])
+
+
+def test_a_dataset_folder_held_by_another_generator_is_refused_before_anything_is_written(tmp_path: Path) -> None:
+    out = tmp_path / "ds"
+    with held(out), pytest.raises(FolderHeldError, match="dataset directory"):  # one lock per folder, per holder
+        generate(_request(scenes=1), out)
+    assert not (out / "manifest.json").exists()

@@ -31,7 +31,7 @@ from graspsim.dataset.candidates import (
     sample_candidates,
 )
 from graspsim.dataset.floating import FloatingGripperRig, PosedObject
-from graspsim.dataset.store import FORMAT, MANIFEST, completed_scenes, write_json, write_scene
+from graspsim.dataset.store import FORMAT, MANIFEST, completed_scenes, held, write_json, write_scene
 from graspsim.errors import SpecError
 from graspsim.protocol.backends import prepare_worker_process, spawn_pool, windowed_results
 from graspsim.protocol.request import config_identity
@@ -372,16 +372,18 @@ def generate(
     workers: int = 1,
     on_scene: Callable[[dict[str, Any]], None] | None = None,
 ) -> GenerationReport:
-    """Write the scenes of `request` not yet in `out` (resuming an interrupted run), in parallel."""
+    """Write the scenes of `request` not yet in `out` (resuming an interrupted run), in parallel.  The folder is
+    held for the whole run (store.held), so a second generator into it is refused before its manifest is read."""
     t0 = time.perf_counter()
-    open_output(out, request)
-    done = completed_scenes(out)
-    pending = [i for i in range(request.scenes) if i not in done]
-    report = GenerationReport(skipped=request.scenes - len(pending))
-    for summary in _scene_results(request, out, pending, workers):
-        report.add(summary)
-        if on_scene is not None:
-            on_scene(summary)
+    with held(out):
+        open_output(out, request)
+        done = completed_scenes(out)
+        pending = [i for i in range(request.scenes) if i not in done]
+        report = GenerationReport(skipped=request.scenes - len(pending))
+        for summary in _scene_results(request, out, pending, workers):
+            report.add(summary)
+            if on_scene is not None:
+                on_scene(summary)
     report.seconds = time.perf_counter() - t0
     return report
 
