@@ -19,7 +19,6 @@ import dataclasses
 import difflib
 import hashlib
 import json
-import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -31,8 +30,10 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from graspsim.config import AttemptConfig, ExecutionConfig, SceneConfig, ScoringConfig, SensorConfig, validate_scene
 from graspsim.errors import SpecError, validation_spec_error
 from graspsim.paths import PROTOCOLS_DIR, shipped_path
+from graspsim.protocol.request import check_protocol_text
 from graspsim.registry import Paper
 from graspsim.scene.lights import LIGHT_LEVELS
+from graspsim.scene.objects.sets import MAX_OBJECTS, parse_toml, tidy_errors
 from graspsim.sensors.perturb import parse_perturbation
 
 if TYPE_CHECKING:
@@ -49,6 +50,7 @@ _SECTION_OF_CLASS = {cls.__name__: section for section, cls in SECTIONS.items()}
 TOP_LEVEL_OVERRIDES = ("seed", "attempts", "lights", "perturbation_sets")  # besides SECTION.FIELD
 Perturbations = tuple[tuple[str, float], ...]
 StrictCount = Annotated[int, Field(strict=True, ge=1)]
+MAX_SETS = 100  # a sweep's interference sets (HMISR's has 6): each is a run of every light level
 
 
 class ProtocolFileError(SpecError):
@@ -63,9 +65,9 @@ class PaperEntry(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    title: str = Field(min_length=1)
-    authors: tuple[str, ...] = ()
-    venue: str = ""
+    title: str = Field(min_length=1, max_length=500)
+    authors: tuple[Annotated[str, Field(max_length=200)], ...] = Field(default=(), max_length=100)
+    venue: str = Field(default="", max_length=200)
     year: Annotated[int, Field(strict=True, ge=1900, le=2100)] | None = None
 
 
@@ -77,7 +79,7 @@ class PaperFigure(BaseModel):
     successes: Annotated[int, Field(strict=True, ge=0)]
     attempts: StrictCount
     light: str | None = None  # the light level graspsim compares the figure with, where the paper names one
-    note: str = ""  # how and where the paper measured it
+    note: str = Field(default="", max_length=2000)  # how and where the paper measured it
 
 
 class ProtocolFile(BaseModel):
@@ -90,7 +92,7 @@ class ProtocolFile(BaseModel):
     seed: Annotated[int, Field(strict=True, ge=0)]
     attempts: StrictCount
     lights: tuple[str, ...] | None = Field(default=None, min_length=1)
-    perturbation_sets: tuple[tuple[str, ...], ...] | None = Field(default=None, min_length=1)
+    perturbation_sets: tuple[tuple[str, ...], ...] | None = Field(default=None, min_length=1, max_length=MAX_SETS)
     scene: dict[str, Any] = Field(default_factory=dict)
     sensor: dict[str, Any] = Field(default_factory=dict)
     execution: dict[str, Any] = Field(default_factory=dict)
@@ -171,16 +173,22 @@ def _perturbations(items: Any, where: str, source: str) -> Perturbations:
     return tuple(_perturbation(item, f"{where}.{k}", source) for k, item in enumerate(items))
 
 
-def _coerced(cls: type, name: str, value: Any, where: str, source: str) -> Any:
-    """A TOML value as the dataclass field holds it: lists to tuples, whole numbers to floats for float fields
-    (so 40 and 40.0 resolve, and hash, alike)."""
+def _coerced(cls: type, name: str, value: Any, where: str, blame: _Blame) -> Any:
+    """A TOML value as the dataclass field holds it: lists to tuples, whole numbers to floats for float fields,
+    optional ones too (so 40 and 40.0 resolve, and hash, alike)."""
     kind = next(f.type for f in dataclasses.fields(cls) if f.name == name)
     if name == "perturbations":
-        return _perturbations(value, where, source)
-    if name == "object_ids" and isinstance(value, list):
+        return _perturbations(value, where, blame.source_of(where))
+    if name == "object_ids" and isinstance(value, (list, tuple)):
+        if len(value) > MAX_OBJECTS:
+            reason = f"lists {len(value):,} ids: an object set holds at most {MAX_OBJECTS:,} objects"
+            raise blame.error(where, value, reason)
         return tuple(value)
-    if kind == "float" and isinstance(value, int) and not isinstance(value, bool):
-        return float(value)
+    if kind in ("float", "float | None") and isinstance(value, int) and not isinstance(value, bool):
+        try:
+            return float(value)
+        except OverflowError:
+            raise blame.error(where, value, "must be a number a float holds (at most about 1.8e308)") from None
     return value
 
 
@@ -192,9 +200,11 @@ class _Blame:
     override_source: str = "overrides"
     overridden: frozenset[str] = frozenset()
 
+    def source_of(self, where: str) -> str:
+        return self.override_source if where in self.overridden else self.file_source
+
     def error(self, where: str, value: Any, reason: str) -> SpecError:
-        source = self.override_source if where in self.overridden else self.file_source
-        return SpecError(source, where, value, reason)
+        return SpecError(self.source_of(where), where, value, reason)
 
     def restate(self, exc: SpecError) -> SpecError:
         """A config dataclass's SpecError (source: its class name) with the dotted field; others unchanged."""
@@ -216,7 +226,7 @@ def _section(name: str, values: Mapping[str, Any], blame: _Blame) -> Any:
             guess = difflib.get_close_matches(key, known, n=1)
             hint = f" (did you mean {guess[0]!r}?)" if guess else ""
             raise blame.error(where, value, f"unknown field of {cls.__name__}{hint}; known: {', '.join(known)}")
-        coerced[key] = _coerced(cls, key, value, where, blame.file_source)
+        coerced[key] = _coerced(cls, key, value, where, blame)
     try:
         return cls(**coerced)
     except SpecError as exc:
@@ -356,6 +366,10 @@ class Protocol:
         """This protocol with fields replaced: "SECTION.FIELD" (any config field: "scene.light") or one of
         seed, attempts, lights, perturbation_sets.  Checked as the file is; a refused value names `source` (and
         the file, where the refusal is about a field the overrides did not touch)."""
+        with tidy_errors():
+            return self._overridden(overrides, source)
+
+    def _overridden(self, overrides: Mapping[str, Any], source: str) -> Protocol:
         blame = _Blame(self.source, source, frozenset(overrides))
         sections: dict[str, dict[str, Any]] = {name: {} for name in SECTIONS}
         top = {key: overrides[key] for key in TOP_LEVEL_OVERRIDES if key in overrides}
@@ -442,7 +456,7 @@ def resolve_protocol_path(path: str | Path) -> Path:
 def _read(path: Path) -> dict[str, Any]:
     source = str(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         names = shipped_protocols()
         close = difflib.get_close_matches(path.stem, names, n=1, cutoff=0.75) if len(path.parts) == 1 else []
@@ -451,24 +465,29 @@ def _read(path: Path) -> dict[str, Any]:
         raise ProtocolFileError(source, "<file>", source, reason) from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ProtocolFileError(source, "<file>", source, f"cannot be read: {exc}") from None
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise SpecError(source, "<file>", None, f"not valid TOML: {exc}") from None
+    return parse_toml(text, source)
 
 
 def _objects_beside(scene: dict[str, Any], folder: Path) -> dict[str, Any]:
     """An object set given as a path is read relative to the protocol's folder (a name: a shipped set)."""
     objects = scene.get("objects")
     if isinstance(objects, str) and objects.endswith(".toml") and not Path(objects).is_absolute():
-        return {**scene, "objects": str((folder / objects).resolve())}
+        try:
+            return {**scene, "objects": str((folder / objects).resolve())}
+        except (OSError, ValueError):  # a name no file can have (too long, a NUL in it): no such set, on load
+            return {**scene, "objects": str(folder / objects)}
     return scene
 
 
 def load_protocol(path: str | Path, flag: str | None = None) -> Protocol:
     """Read, validate and resolve a protocol file; every mistake is a SpecError naming the file, the dotted
-    field and the value (ProtocolFileError where the file itself is missing or unreadable: with `flag`, the
-    command line's flag that gave the path, "--protocol", is named instead)."""
+    field and the value, in one line (ProtocolFileError where the file itself is missing or unreadable: with
+    `flag`, the command line's flag that gave the path, "--protocol", is named instead)."""
+    with tidy_errors():
+        return _load_protocol(path, flag)
+
+
+def _load_protocol(path: str | Path, flag: str | None) -> Protocol:
     path = resolve_protocol_path(path)
     source = str(path)
     try:
@@ -481,6 +500,7 @@ def load_protocol(path: str | Path, flag: str | None = None) -> Protocol:
         parsed = ProtocolFile.model_validate(raw)
     except ValidationError as exc:
         raise _pydantic_error(exc, source) from None
+    check_protocol_text({"name": parsed.name, "description": parsed.description, "file": source})
     lights = None if parsed.lights is None else _lights(parsed.lights, "lights", source)
     sets = None
     if parsed.perturbation_sets is not None:
