@@ -13,6 +13,7 @@ What needs the object set (does it hold the target's family, enough objects for 
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import difflib
 import math
@@ -74,7 +75,10 @@ def light_level_names() -> tuple[str, ...]:
 def _real(value: Any) -> str | None:
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         return "must be a number"
-    return None if math.isfinite(value) else "must be finite"
+    try:
+        return None if math.isfinite(value) else "must be finite"
+    except OverflowError:  # an int past what a float holds (10**400)
+        return "must be a number a float holds (at most about 1.8e308)"
 
 
 def positive(value: Any) -> str | None:
@@ -182,7 +186,7 @@ def _object_ids(value: Any) -> str | None:
     """A tuple of distinct ids (whether the set holds them is checked once it is loaded: check_against_objects)."""
     if not isinstance(value, tuple) or not all(isinstance(i, str) and i.strip() for i in value):
         return "must be a tuple of object ids"
-    repeated = sorted({i for i in value if value.count(i) > 1})
+    repeated = sorted(i for i, n in collections.Counter(value).items() if n > 1)
     return f"{repeated[0]!r} is listed twice" if repeated else None
 
 

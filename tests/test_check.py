@@ -188,6 +188,9 @@ def test_protocol_differences_ignore_names_and_new_fields_at_their_default(gate)
     assert check.protocol_differences(older, made) == []
     other_seed = {**made, "seed": 1}
     assert check.protocol_differences(made, other_seed) == [("seed", 0, 1)]
+    more_time = json.loads(json.dumps(made))  # `check --policy-timeout 300`: a limit, not another attempt
+    more_time["execution"].update(policy_timeout_s=300.0, worker_memory_mb=4096)
+    assert check.protocol_differences(made, more_time) == []
     check.refuse_other_protocol(baseline, renamed)  # the same scenes under another name: may be overwritten
     with pytest.raises(SpecError, match="refusing to overwrite"):
         check.refuse_other_protocol(baseline, {**other_seed, "sha256": "x"})

@@ -262,6 +262,9 @@ class CheckResult:
 
 # resolved-protocol keys that name or describe a protocol but draw no scene and judge no attempt
 _DESCRIPTIVE = ("name", "description", "paper", "paper_result", "file", "sha256", "overrides", "attempts")
+# config fields that bound how an attempt may run but not what it is: a candidate given more time per prediction
+# (`check --policy-timeout`) or another worker memory limit still pairs with the baseline's attempts
+_LIMITS = ("execution.policy_timeout_s", "execution.worker_memory_mb")
 
 
 def _at_default(key: str, value: Any) -> bool:
@@ -286,7 +289,7 @@ def protocol_differences(made: dict[str, Any], here: dict[str, Any]) -> list[tup
     old, new = (flatten({k: v for k, v in side.items() if k not in _DESCRIPTIVE}) for side in (made, here))
     rows = []
     for key in sorted(set(old) | set(new)):
-        if key not in old and _at_default(key, new[key]):
+        if key in _LIMITS or (key not in old and _at_default(key, new[key])):
             continue
         if old.get(key, "<absent>") != new.get(key, "<absent>"):
             rows.append((key, old.get(key, "<absent>"), new.get(key, "<absent>")))

@@ -63,7 +63,7 @@ def run_protocol(
     backend: where the attempts run (default: in-process for one worker, a process pool for more).
     run.json and summary.json record the machine that started the run (graspsim.provenance); a resume under
     another machine's versions or CPU flags prints one note on stderr (resume_note)."""
-    backend = backend or default_backend(workers)
+    backend = backend or default_backend(min(workers, request.attempts))  # never a worker with no attempt
     start, stop_unused = getattr(backend, "start", None), getattr(backend, "stop_unused", None)
     try:  # a pool's workers start up while this process probes the policy
         validate_request(request, (lambda: start(request)) if start is not None else None)

@@ -40,6 +40,7 @@ import torch
 import graspsim
 from graspsim import checkpoint as codec
 from graspsim.atomic import replacing, write_failed, write_json
+from graspsim.checkpoint import read_checkpoint
 from graspsim.dataset import store
 from graspsim.errors import SpecError
 from graspsim.registry import PolicyEntry, TrainingRecipe, policy_entry
@@ -126,11 +127,11 @@ def tell_steps_per_epoch(optimiser: torch.optim.Optimizer, steps: int) -> None:
 
 
 def load_checkpoint(path: Path) -> dict[str, Any]:
-    """A checkpoint or resume file, read with torch.load(weights_only=True): tensors and plain data only."""
-    try:
-        return torch.load(path, map_location="cpu", weights_only=True)
-    except FileNotFoundError:
-        raise SpecError("command line", "--resume", str(path), "has no last.pt to resume from") from None
+    """A checkpoint or resume file: tensors and plain data only (graspsim.checkpoint.read_checkpoint), a damaged
+    one refused in one sentence without torch's advice to load it unsafely."""
+    if not Path(path).exists():
+        raise SpecError("command line", "--resume", str(path), "has no last.pt to resume from")
+    return read_checkpoint(path)
 
 
 class LossLog:
