@@ -9,6 +9,7 @@ record's outcome category; run_attempt itself does not raise.
 from __future__ import annotations
 
 import contextlib
+import resource
 import signal
 import sys
 import threading
@@ -43,13 +44,15 @@ def run_attempt(
     needs = policy_needs(policy) if needs is None else needs
     timer = PhaseTimer()
     record: dict[str, Any] = {"index": index, "seed": seed, "prediction": None, "pose": None, "error": None}
+    report_stage("reset", index)
     try:
         outcome = _attempt(rig, policy, seed, index, hook, needs, timer, record)
-    except Exception:
+    except Exception as exc:
         record.setdefault("physics", {})
-        record["error"] = traceback.format_exc()
+        record["error"] = _memory_note(exc) + traceback.format_exc()
         record.setdefault("scenario", None)
         outcome = Outcome(False, "error")
+    report_stage("idle")
     record["outcome"] = outcome.to_dict()
     timings: dict[str, Any] = timer.stop()
     timings["total"] = round(sum(timings.values()), 5)
@@ -78,6 +81,7 @@ def _attempt(
     timer.start("reset")
     placement = rig.reset(seed, index)
     record["scenario"] = rig.describe(placement)
+    report_stage("scenario", record["scenario"])
     record["physics"], record["_mj_step_s"] = {}, {}
     book_physics(record, "reset", *rig.scene.settle_physics)
     unstable = rig.scene.unstable_reason()
@@ -89,17 +93,18 @@ def _attempt(
     if rig.mount == "wrist":
         timer.start("observe_pose")
         rig.prepare_capture()
+    report_stage("render")
     timer.start("render")
     obs = rig.capture_attempt(needs)
     timer.start("policy")
     limit_s = rig.config.execution.policy_timeout_s
     try:
-        raw = call_with_time_limit(policy.predict, obs, limit_s)
+        raw = _predict(policy, obs, limit_s)
     except PolicyTimeout:  # a hung policy is this attempt's outcome; the run goes on with the next one
         record["error"] = f"policy.predict took longer than {limit_s:g} s"
         return Outcome(False, "policy_error", {"policy_timeout_s": limit_s})
     except Exception as exc:  # the policy's own failure is this attempt's outcome
-        record["error"] = f"{type(exc).__name__}: {exc}"
+        record["error"] = f"{_memory_note(exc)}{type(exc).__name__}: {exc}"
         return Outcome(False, "policy_error")
     try:
         prediction = coerce_prediction(raw)
@@ -132,7 +137,7 @@ def _execute(
         """Every grasp the policy returned, best first, in the world with its record: the best must be valid
         (else the re-prediction is refused, as in open loop); a later candidate that is not is left out."""
         try:
-            raw = call_with_time_limit(policy.predict, obs, limit_s)
+            raw = _predict(policy, obs, limit_s)
         except PolicyTimeout:
             raise RuntimeError(f"policy.predict took longer than {limit_s:g} s") from None
         def placed(prediction: GraspPrediction) -> tuple[Any, dict[str, Any]]:
@@ -179,6 +184,66 @@ def note_closed_loop(record: dict[str, Any], trace: Trace, first: Any) -> None:
         "final_target": trace.final_target,
     }
     record["_replan_wall_s"] = trace.replan_wall_s
+
+
+def _predict(policy: Any, obs: Any, limit_s: float) -> Any:
+    """policy.predict(obs) under its time limit, reported as the "policy" stage (a pool worker that dies in it
+    died of the policy).  A policy's sys.exit() is its failure, not the end of the run: a SystemExit raised in a
+    pool worker would otherwise come back to the main process as the task's exception and end it."""
+    report_stage("policy")
+    try:
+        return call_with_time_limit(policy.predict, obs, limit_s)
+    except SystemExit as exc:
+        raise RuntimeError(f"the policy called sys.exit({exc.code!r})") from None
+    finally:
+        report_stage("execute")
+
+
+# ---- where an attempt is, for a pool worker's parent ---------------------------------------------------------
+
+StageHook = Callable[[str, Any], None]
+_stage_hook: list[StageHook] = []  # at most one: set in a pool worker (graspsim.protocol.backends)
+
+
+def watch_stages(hook: StageHook | None) -> None:
+    """Have run_attempt report each stage it enters: hook("reset", index), ("scenario", the record's scenario),
+    ("render" | "policy" | "execute", None), ("idle", None) once the record is made; ("setup", index) comes from
+    a caller building a Rig or a policy.  A pool worker writes them where its parent reads them, so an attempt
+    whose process dies can still be named, placed and blamed on the stage it died in."""
+    _stage_hook[:] = [hook] if hook is not None else []
+
+
+def report_stage(stage: str, detail: Any = None) -> None:
+    """Tell the stage hook (if any) that the attempt has entered `stage`; nothing elsewhere."""
+    for hook in _stage_hook:
+        hook(stage, detail)
+
+
+def _memory_note(exc: BaseException) -> str:
+    """"out of memory (limit N MB): " for an allocation that failed under an address-space limit (a pool
+    worker's worker_memory_mb: MemoryError, or torch's and MuJoCo's own words for it), else ""."""
+    if not (isinstance(exc, MemoryError) or "allocate memory" in str(exc)):
+        return ""
+    limit = resource.getrlimit(resource.RLIMIT_AS)[0]
+    return "" if limit == resource.RLIM_INFINITY else f"out of memory (limit {limit >> 20} MB): "
+
+
+def lost_record(
+    seed: int, index: int, category: str, error: str, scenario: Any, seconds: float, measurements: dict[str, Any]
+) -> dict[str, Any]:
+    """The record of an attempt whose process died before it could make one (graspsim.protocol.backends): the
+    keys and shape of run_attempt's record for an attempt that raised, with what the parent knows."""
+    return {
+        "index": index,
+        "seed": seed,
+        "prediction": None,
+        "pose": None,
+        "error": error,
+        "scenario": scenario,
+        "physics": {},
+        "outcome": Outcome(False, category, measurements).to_dict(),
+        "timings": {"total": round(seconds, 5), "mj_step": {}},
+    }
 
 
 class PolicyTimeout(BaseException):
@@ -276,4 +341,14 @@ def jsonable(obj: Any) -> Any:
     return obj
 
 
-__all__ = ["PolicyTimeout", "attempt_rng", "call_with_time_limit", "jsonable", "run_attempt", "sensor_rng"]
+__all__ = [
+    "PolicyTimeout",
+    "attempt_rng",
+    "call_with_time_limit",
+    "jsonable",
+    "lost_record",
+    "report_stage",
+    "run_attempt",
+    "sensor_rng",
+    "watch_stages",
+]
