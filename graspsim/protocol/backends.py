@@ -646,8 +646,8 @@ def _memory_hint(memory_mb: int | None) -> str:
     if memory_mb is None:
         return ""
     return (
-        f"; under worker_memory_mb = {memory_mb} MB: a worker needs about 1.4 GB of address space with the "
-        "oracle and 2 GB with a torch network (3000 MB leaves a margin)"
+        f"; under worker_memory_mb = {memory_mb} MB: a worker needs about 1.6 GB of address space with the "
+        "oracle and 2.1-2.5 GB with a torch network (3000 MB leaves a margin)"
     )
 
 
