@@ -9,7 +9,6 @@ record's outcome category; run_attempt itself does not raise.
 from __future__ import annotations
 
 import contextlib
-import resource
 import signal
 import sys
 import threading
@@ -223,6 +222,10 @@ def _memory_note(exc: BaseException) -> str:
     """"out of memory (limit N MB): " for an allocation that failed under an address-space limit (a pool
     worker's worker_memory_mb: MemoryError, or torch's and MuJoCo's own words for it), else ""."""
     if not (isinstance(exc, MemoryError) or "allocate memory" in str(exc)):
+        return ""
+    try:
+        import resource  # POSIX only
+    except ImportError:
         return ""
     limit = resource.getrlimit(resource.RLIMIT_AS)[0]
     return "" if limit == resource.RLIM_INFINITY else f"out of memory (limit {limit >> 20} MB): "

@@ -18,7 +18,6 @@ import itertools
 import json
 import multiprocessing
 import os
-import resource
 import signal
 import sys
 import threading
@@ -696,10 +695,12 @@ def limit_memory(memory_mb: int | None) -> None:
     """This process's address space limited to memory_mb (RLIMIT_AS, the soft limit, so a kept worker can move
     it for the next run; None puts back the limit it started with), so a policy that allocates without bound
     gets MemoryError (its attempt's policy_error) or dies alone."""
+    if memory_mb is None and not _SOFT_AS:
+        return
+    import resource  # POSIX only, and only where a limit is asked for
+
     soft, hard = resource.getrlimit(resource.RLIMIT_AS)
     if not _SOFT_AS:
-        if memory_mb is None:
-            return
         _SOFT_AS.append(soft)
     wanted = _SOFT_AS[0] if memory_mb is None else memory_mb << 20
     if hard != resource.RLIM_INFINITY and (wanted == resource.RLIM_INFINITY or wanted > hard):
