@@ -307,6 +307,16 @@ CONFIG_FLAGS: tuple[ConfigFlag, ...] = (
         type=float,
         metavar="S",
     ),
+    ConfigFlag(
+        "execution",
+        ("worker_memory_mb",),
+        "--worker-memory-mb",
+        "cap each spawned worker's address space at MB (RLIMIT_AS) and run every attempt in spawned workers (one "
+        "with --workers 1), so a policy that crashes or allocates without bound costs only its attempt; a torch "
+        "network's worker needs 2100-2500, 3000 leaves a margin (default: no limit)",
+        type=int,
+        metavar="MB",
+    ),
 )
 
 # (config class, field) -> the flag that sets it, so an error from a config names what the user typed
@@ -321,7 +331,8 @@ _POLICY_FIELDS = ("policy_timeout_s",)  # how a policy's predictions are timed: 
 # argparse refuses it in one line.  render draws a scene under each of --lights and runs no grasp.
 COMMAND_FLAGS: dict[str, tuple[ConfigFlag, ...]] = {
     "run": CONFIG_FLAGS,
-    "show": CONFIG_FLAGS,
+    # show re-runs one attempt in this process: no worker to bound
+    "show": tuple(row for row in CONFIG_FLAGS if "worker_memory_mb" not in row.fields),
     "bench": CONFIG_FLAGS,
     # the scene and grasp of every point; the policy is always oracle-spoiled (graspsim's own: never hangs)
     "sensitivity": tuple(row for row in CONFIG_FLAGS if not set(_POLICY_FIELDS) & set(row.fields)),
@@ -335,7 +346,17 @@ COMMAND_FLAGS: dict[str, tuple[ConfigFlag, ...]] = {
     "dataset": tuple(
         row
         for row in CONFIG_FLAGS
-        if not {"light", "light_scale", "shake", "mode", "replan_hz", "latency_s", *_MOTION_FIELDS, *_POLICY_FIELDS}
+        if not {
+            "light",
+            "light_scale",
+            "shake",
+            "mode",
+            "replan_hz",
+            "latency_s",
+            "worker_memory_mb",
+            *_MOTION_FIELDS,
+            *_POLICY_FIELDS,
+        }
         & set(row.fields)
     ),
 }

@@ -307,12 +307,12 @@ class ExecutionConfig(_Checked):
     policy_timeout_s: float = spec(60.0, at_most(POLICY_TIMEOUT_MAX_S, POLICY_TIMEOUT_WHY, unit=" s"))
     # a spawned worker's address-space limit (RLIMIT_AS) in MB, None for none; set, every attempt runs in a spawned
     # worker (one even for --workers 1), whose death or MemoryError costs only its attempt (protocol/backends.py);
-    # a worker needs about 1.4 GB with the oracle and 1.9-2.1 GB with GG-CNN: 3000 leaves a margin
+    # a worker needs about 1.6 GB with the oracle and 2.1-2.5 GB with a torch network: 3000 leaves a margin
     worker_memory_mb: int | None = spec(
         None,
         lambda v: None
         if v is None
-        else count(v) or (None if 256 <= v <= 1 << 20 else "must be 256 to 1,048,576 MB: a worker needs 1.4-2 GB"),
+        else count(v) or (None if 256 <= v <= 1 << 20 else "must be 256 to 1,048,576 MB: a worker needs 1.6-2.5 GB"),
     )
     ik_position_tol_m: float = spec(0.002, at_most(0.05, "5 cm off is another grasp, not a tolerance", unit=" m"))
     ik_rotation_tol_rad: float = spec(0.02, at_most(0.5, "30 degrees off the target is another grasp", unit=" rad"))

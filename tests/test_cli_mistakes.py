@@ -85,6 +85,7 @@ FLOAT_CASES: dict[str, tuple[str, ...]] = {
     "--hold": ("-1", "0", "nan", "1000"),  # 1000 s: a minute is already 30,000 physics steps
     "--protective-stop": ("-1", "0", "nan", "100000"),  # 100 kN: past any cobot's strength
     "--policy-timeout": ("-1", "0", "nan", "100000"),  # 100,000 s: a limit catches a hang, an hour at most
+    "--worker-memory-mb": ("0", "100", "-5", "2.5", "x", "2000000"),  # 256 MB to 1 TB of address space
     "--test-fraction": ("-0.1", "1", "nan"),
 }
 # bad values by the flag's argparse type

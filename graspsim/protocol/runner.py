@@ -98,7 +98,7 @@ def _run_held(
             on_record(rec)
     started = time.perf_counter()
     with run_dir.appender() as append:
-        for rec in backend.map(request, pending):  # type: ignore[arg-type]  # any iterable of indices, lazily
+        for rec in backend.map(request, pending):  # any iterable of indices, read lazily
             append(rec)
             done[int(rec["index"])] = rec
             if on_record:
