@@ -357,11 +357,16 @@ def fuzz_folder_and_hull(tmp_path_factory):
         convex = mesh.convex_hull
         return [(np.asarray(convex.vertices), np.asarray(convex.faces))]
 
+    from graspsim.scene.objects import sets
+
+    kept = dict(sets._CACHE)  # sets built with hulls must not outlive the module: later tests need CoACD's parts
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr("graspsim.scene.objects.spec.convex_decomposition", hull)
         for path in protocol_files():  # the shipped sets loaded once, before any case is timed
             load_protocol(path)
         yield
+    sets._CACHE.clear()
+    sets._CACHE.update(kept)
 
 
 @FUZZ

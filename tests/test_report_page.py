@@ -27,7 +27,7 @@ OBJECTS = ("box_cube_45", "sphere_ball_60")
 def _identity(policy: str, light: str, seed: int = 0, args: dict[str, Any] | None = None, **protocol: Any) -> dict:
     base = AttemptConfig()
     config = dataclasses.replace(base, scene=dataclasses.replace(base.scene, objects="primitives", light=light))
-    request = RunRequest(config, PolicyRef(policy, tuple((args or {}).items())), 0, seed)
+    request = RunRequest(config, PolicyRef(policy, tuple((args or {}).items())), 1, seed)  # its attempts: the records given
     identity = request.identity_json()
     if protocol:
         identity["protocol"] = {"name": "test", **protocol}
