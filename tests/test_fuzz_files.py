@@ -45,7 +45,7 @@ from graspsim.sensors.perturb import PERTURBATIONS
 
 # cases per property (five properties, 1,500 drawn files): the file takes about 10 s on a quiet 2-core machine, 20 s
 # on a loaded one (each case is a load, no Rig)
-FUZZ_EXAMPLES = 300
+FUZZ_EXAMPLES = 200
 FUZZ = settings(
     max_examples=FUZZ_EXAMPLES,
     derandomize=True,

@@ -45,15 +45,19 @@ def test_every_shipped_object_steps_cleanly(object_set):
     _step_each_object(Scene(AttemptConfig(scene=SceneConfig(objects=object_set))), np.random.default_rng(1))
 
 
+DRAWS = 1
+
+
 def test_every_family_with_random_parameters(tmp_path):
-    """Three parameter draws of every family, in one generated set file."""
+    """A parameter draw of every family, in one generated set file (one, not three: each mesh family's draw is a
+    fresh CoACD decomposition, and three of each were 40 s of the suite; the shipped sets cover the rest)."""
     rng = np.random.default_rng(2026)
     lines = ['name = "draws"']
     for name, family in sorted(FAMILIES.items()):
-        for i in range(3):
+        for i in range(DRAWS):
             params = ", ".join(f"{k} = {v!r}" for k, v in family.draw(rng).items())
             lines += ["[[objects]]", f'id = "{name}_{i}"', f'family = "{name}"', f"params = {{ {params} }}"]
     path = tmp_path / "draws.toml"
     path.write_text("\n".join(lines) + "\n")
-    assert len(load_object_set(str(path))) == 3 * len(FAMILIES)
+    assert len(load_object_set(str(path))) == DRAWS * len(FAMILIES)
     _step_each_object(Scene(AttemptConfig(scene=SceneConfig(objects=str(path)))), np.random.default_rng(3))

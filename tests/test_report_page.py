@@ -27,7 +27,8 @@ OBJECTS = ("box_cube_45", "sphere_ball_60")
 def _identity(policy: str, light: str, seed: int = 0, args: dict[str, Any] | None = None, **protocol: Any) -> dict:
     base = AttemptConfig()
     config = dataclasses.replace(base, scene=dataclasses.replace(base.scene, objects="primitives", light=light))
-    request = RunRequest(config, PolicyRef(policy, tuple((args or {}).items())), 1, seed)  # its attempts: the records given
+    # one attempt: the identity then takes as many as the records given
+    request = RunRequest(config, PolicyRef(policy, tuple((args or {}).items())), 1, seed)
     identity = request.identity_json()
     if protocol:
         identity["protocol"] = {"name": "test", **protocol}
