@@ -311,8 +311,10 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as folder:
         for case in CASES:
             found = case(Path(folder))
-            rows += found if isinstance(found, list) else [found]
-            print(json.dumps(rows[-1]), flush=True)
+            for row in found if isinstance(found, list) else [found]:
+                row["said"] = str(row["said"]).replace(folder, "TMP")  # the trial's temporary folder
+                rows.append(row)
+                print(json.dumps(row), flush=True)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "fault_trial.json").write_text(json.dumps(rows, indent=1) + "\n")
