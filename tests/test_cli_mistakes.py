@@ -227,6 +227,22 @@ def all_cases() -> list[Case]:
 
 
 CASES = all_cases()
+
+
+def _first_of_each_flag_quick(cases: list[Case]) -> list:
+    """The quick loop takes each (command, flag)'s first bad value and one refused flag of another command per
+    command; `make test` takes them all (some 1,900 cases, 40 s of the quick loop otherwise)."""
+    seen: set[tuple[str, str]] = set()
+    params = []
+    own = {command: set(_flags(command)) for command in COMMANDS}
+    for case in cases:
+        # another command's flag, refused: one such case per command is enough for the quick loop
+        key = (case.command, case.flag if case.flag in own.get(case.command, ()) else "<another command's flag>")
+        params.append(case if key not in seen else pytest.param(case, marks=pytest.mark.slow))
+        seen.add(key)
+    return params
+
+
 # what each command needs to get past its required flags, so only the case's own flag is wrong; what could
 # do work if a case were wrongly accepted is kept small (one scene, one worker, one step)
 BASE = {
@@ -305,7 +321,7 @@ def test_every_flag_has_a_case():
     assert len(CASES) + len(MISSING) >= 150, len(CASES)
 
 
-@pytest.mark.parametrize("case", CASES, ids=str)
+@pytest.mark.parametrize("case", _first_of_each_flag_quick(CASES), ids=str)
 def test_a_bad_flag_is_one_sentence(case, tmp_path, tiny, capsys, monkeypatch, work):
     monkeypatch.chdir(tmp_path)  # a default --out would land here
     code = _exit_code(_argv(case, tmp_path, tiny, BASE.get(case.command, ())))
@@ -343,9 +359,15 @@ def test_abbreviations_are_not_taken():
     "argv, flag, value",
     [
         (["render", "--grip-force", "30", "--out", "OUT"], "--grip-force", "30"),
-        (["run", "--policy", "oracle", "--seed", "x", "--out", "OUT"], "--seed", "x"),
-        (["run", "--policy", "oracle", "--grip-force", "-5", "--out", "OUT"], "--grip-force", "-5"),
-        (["show", "--policy", "no_such_policy", "--out", "OUT/a.png"], "--policy", "no_such_policy"),
+        # a fresh interpreter each (2 s): the quick loop keeps the first
+        *(
+            pytest.param(argv, flag, value, marks=pytest.mark.slow)
+            for argv, flag, value in (
+                (["run", "--policy", "oracle", "--seed", "x", "--out", "OUT"], "--seed", "x"),
+                (["run", "--policy", "oracle", "--grip-force", "-5", "--out", "OUT"], "--grip-force", "-5"),
+                (["show", "--policy", "no_such_policy", "--out", "OUT/a.png"], "--policy", "no_such_policy"),
+            )
+        ),
     ],
 )
 def test_as_a_user_types_it(tmp_path, argv, flag, value):

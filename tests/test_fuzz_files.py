@@ -369,12 +369,14 @@ def fuzz_folder_and_hull(tmp_path_factory):
     sets._CACHE.update(kept)
 
 
+@pytest.mark.slow  # FUZZ_EXAMPLES drawn files: `make test` runs them, the quick loop keeps the regressions
 @FUZZ
 @given(protocol_documents())
 def test_a_mutated_protocol_loads_or_ends_in_one_sentence(doc):
     _ends_in_a_sentence(_every_cell, _file(_dumped(doc)))
 
 
+@pytest.mark.slow  # FUZZ_EXAMPLES drawn files: `make test` runs them, the quick loop keeps the regressions
 @FUZZ
 @given(protocol_documents(), object_set_documents())
 def test_a_protocol_with_a_mutated_object_set_beside_it_ends_in_one_sentence(doc, objects):
@@ -389,18 +391,21 @@ def test_a_protocol_with_a_mutated_object_set_beside_it_ends_in_one_sentence(doc
         set_path.unlink(missing_ok=True)
 
 
+@pytest.mark.slow  # FUZZ_EXAMPLES drawn files: `make test` runs them, the quick loop keeps the regressions
 @FUZZ
 @given(garbage([path.read_bytes() for path in protocol_files()]))
 def test_a_garbage_protocol_file_ends_in_one_sentence(data):
     _ends_in_a_sentence(_every_cell, _file(data))
 
 
+@pytest.mark.slow  # FUZZ_EXAMPLES drawn files: `make test` runs them, the quick loop keeps the regressions
 @FUZZ
 @given(object_set_documents())
 def test_a_mutated_object_set_loads_or_ends_in_one_sentence(doc):
     _ends_in_a_sentence(lambda path: load_object_set(str(path)), _file(_dumped(doc)))
 
 
+@pytest.mark.slow  # FUZZ_EXAMPLES drawn files: `make test` runs them, the quick loop keeps the regressions
 @FUZZ
 @given(garbage([(OBJECT_SETS_DIR / "primitives.toml").read_bytes()]))
 def test_a_garbage_object_set_file_ends_in_one_sentence(data):
@@ -439,6 +444,7 @@ SWEEP_FIELDS = [(section, f.name) for section, cls in SECTIONS.items() for f in 
 SWEEP_CASES = len(SWEEP_FIELDS) * len(SWEEP_VALUES)  # files, one per pair: 69 fields x 36 values = 2,484 as written
 
 
+@pytest.mark.slow  # 2,484 files
 def test_every_config_field_given_every_odd_value_ends_in_one_sentence():
     """Not drawn but every pair: a protocol of one field (the rest the dataclasses' defaults), in a file."""
     failures = []
