@@ -28,7 +28,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from graspsim.errors import GraspsimError, SpecError
+from graspsim.errors import GraspsimError, SpecError, escape_controls
 
 try:
     import fcntl
@@ -155,7 +155,7 @@ def describe_holder(holder: dict[str, Any]) -> str:
 
 
 def _printable(value: Any, limit: int) -> str:
-    text = "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(value))
+    text = escape_controls(str(value))
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 

@@ -43,11 +43,13 @@ def is_control_character(char: str) -> bool:
 
 
 def escape_controls(text: str) -> str:
-    """`text` with every control character written as repr writes it (\\x1b, \\u202e): a hostile path or value
-    echoed in a message cannot move the cursor, clear the screen or reorder what the user reads."""
-    if not any(is_control_character(c) for c in text):
+    """`text` with every character a terminal acts on or hides (controls, format characters such as bidi
+    overrides, line and paragraph separators: whatever str.isprintable refuses) written as repr writes it
+    (\\x1b, \\u202e, \\u2028): a hostile path or value echoed in a message cannot move the cursor, clear the
+    screen, break the line or reorder what the user reads."""
+    if text.isprintable():
         return text
-    return "".join(repr(c)[1:-1] if is_control_character(c) else c for c in text)
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
 
 
 def shown_path(path: object) -> str:

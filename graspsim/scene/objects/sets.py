@@ -24,7 +24,7 @@ from typing import Annotated, Any
 import numpy as np
 from pydantic import AllowInfNan, BaseModel, BeforeValidator, ConfigDict, Field, Strict, ValidationError
 
-from graspsim.errors import SpecError, validation_spec_error
+from graspsim.errors import SpecError, escape_controls, validation_spec_error
 from graspsim.paths import OBJECT_SETS_DIR
 from graspsim.scene.objects.families import get_family
 from graspsim.scene.objects.spec import Contents, ObjectSpec, finish_geometry
@@ -197,12 +197,6 @@ def _check_nesting(raw: dict[str, Any], source: str) -> None:
                 stack.append((child, at, depth + 1))
 
 
-def printable(text: str) -> str:
-    """`text` with each character a terminal acts on or hides (control and format characters, line and
-    paragraph separators) escaped as Python writes it."""
-    return text if text.isprintable() else "".join(ch if ch.isprintable() else repr(ch)[1:-1] for ch in text)
-
-
 def _cut(text: str) -> str:
     return text if len(text) <= MAX_FIELD else f"{text[:MAX_FIELD]}... ({len(text):,} characters)"
 
@@ -211,7 +205,7 @@ def tidied(exc: SpecError) -> SpecError:
     """`exc` as one line of text a terminal prints as it is: its source, field (the file's own keys, dotted) and
     reason with control characters escaped, a field of over MAX_FIELD characters cut (the value is repr'd,
     and so escaped, by SpecError).  `exc` itself where nothing needs it."""
-    source, field, reason = printable(exc.source), _cut(printable(exc.field)), printable(exc.reason)
+    source, field, reason = escape_controls(exc.source), _cut(escape_controls(exc.field)), escape_controls(exc.reason)
     if (source, field, reason) == (exc.source, exc.field, exc.reason):
         return exc
     return type(exc)(source, field, exc.value, reason)
