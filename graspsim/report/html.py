@@ -112,7 +112,8 @@ def gallery_note(items: list[GalleryItem], failures: int, asked: int, skipped: l
         "ended exactly as the journal says (category and every measurement). Each image: the outcome and its cause "
         "on top (from the journal), the side camera where the attempt ended on the left (brightened, and labelled "
         "so, where a low light level leaves it too dark to read), the policy's view with its predicted grasp (red "
-        f"rectangle; the jaws close along its long side) on the right. {left_out}"
+        "rectangle; the jaws close along its long side) on the right, with the part of the image a map network saw "
+        f"outlined in cyan (network window) where its prediction says. {left_out}"
     ).strip()
 
 

@@ -23,6 +23,9 @@ FRAME_W, FRAME_H = 400, 300  # the size of an empty strip and of the policy-view
 MISSING = "—"
 BANNER_SCALE = 0.6
 BANNER_GREY = 30
+WINDOW_COLOUR = (0, 230, 255)  # cyan: apart from the grasp's red and the closed loop's green and orange dots
+WINDOW_LABEL = "network window"
+WINDOW_LABEL_SCALE = 0.4
 
 
 def number(value: Any, scale: float = 1.0, digits: int = 1) -> str:
@@ -136,8 +139,54 @@ def banner_lines(record: dict[str, Any], width: int, rules: ScoringConfig | None
     return [line for group in banner_groups(record, rules) for line in wrap_fields(group, width, BANNER_SCALE)]
 
 
-def _overhead_panel(obs_rgb: np.ndarray, record: dict[str, Any], height: int) -> np.ndarray:
-    """The policy's view with its predicted rectangle drawn on it."""
+def _window_box(window: Any) -> tuple[float, float, float, float] | None:
+    """A record's `window` as four finite numbers, or None where it has none (older records) or it is malformed:
+    a view drawn from a record never raises over it."""
+    if not isinstance(window, (list, tuple)) or len(window) != 4:
+        return None
+    if not all(isinstance(x, numbers.Real) and not isinstance(x, bool) and math.isfinite(x) for x in window):
+        return None
+    u0, v0, u1, v1 = (float(x) for x in window)
+    return (u0, v0, u1, v1) if u1 > u0 and v1 > v0 else None
+
+
+def draw_network_window(
+    panel: np.ndarray,
+    window: Any,
+    scale: tuple[float, float] = (1.0, 1.0),
+    offset: tuple[float, float] = (0.0, 0.0),
+) -> bool:
+    """Outline in place the part of the observation a map network saw (the prediction's `window`: u0, v0, u1, v1
+    in observation pixels, u1 and v1 exclusive), labelled "network window", so a reader sees when the object lay
+    outside it.  Every policy view (show's strip, the report's gallery, videos) draws it here, so they agree.
+
+    The panel shows the observation from pixel `offset` on, resized by `scale` (x, y); the outline is drawn after
+    that resize, one pixel wide and crisp at any panel size.  Edges past the panel's border are clipped away (never
+    drawn along the border, which would read as the window's end).  Returns whether any of it is on the panel."""
+    box = _window_box(window)
+    if box is None:
+        return False
+    (sx, sy), (ou, ov) = scale, offset
+    x0, x1 = round((box[0] - ou) * sx), round((box[2] - ou) * sx) - 1
+    y0, y1 = round((box[1] - ov) * sy), round((box[3] - ov) * sy) - 1
+    h, w = panel.shape[:2]
+    if x1 < 0 or y1 < 0 or x0 >= w or y0 >= h:
+        return False
+    far = 4 * (w + h)  # edges far past the panel are clipped by OpenCV; keep their ends within int range
+    corners = [(min(max(x, -far), far), min(max(y, -far), far)) for x, y in ((x0, y0), (x1, y1))]
+    cv2.rectangle(panel, corners[0], corners[1], WINDOW_COLOUR, 1, cv2.LINE_8)
+    label_y = min(y1, h - 1) - label_height(WINDOW_LABEL_SCALE) - 1  # inside its lower-left corner, clear of the
+    label_x = min(max(x0, 0) + 2, w - 1)  # panel's own label at the top left
+    draw_label(panel, WINDOW_LABEL, label_x, max(label_y, 0), WINDOW_LABEL_SCALE, WINDOW_COLOUR)
+    return True
+
+
+def _overhead_panel(
+    obs_rgb: np.ndarray, record: dict[str, Any], height: int, square: tuple[int, int, int] | None = None
+) -> np.ndarray:
+    """The policy's view with its predicted rectangle drawn on it, `height` pixels high, and the network's
+    window outlined where the prediction carries one; `square` (u0, v0, side) shows only that part of the view
+    (the video's panel)."""
     img = obs_rgb.copy()
     pred = record.get("prediction")
     if pred:
@@ -147,8 +196,15 @@ def _overhead_panel(obs_rgb: np.ndarray, record: dict[str, Any], height: int) ->
         cv2.polylines(img, [box.astype(np.int32)], True, (255, 40, 40), 2, cv2.LINE_AA)
         cv2.circle(img, (int(round(u)), int(round(v))), 3, (255, 40, 40), -1)
     _mark_re_predictions(img, record)
-    scale = height / img.shape[0]
-    return cv2.resize(img, (int(img.shape[1] * scale), height), interpolation=cv2.INTER_AREA)
+    u0, v0 = 0, 0
+    if square is not None:
+        u0, v0, side = square
+        img = img[v0 : v0 + side, u0 : u0 + side]
+    width = int(img.shape[1] * height / img.shape[0])  # integers multiplied first: a square stays square
+    panel = cv2.resize(img, (width, height), interpolation=cv2.INTER_AREA)
+    if pred:
+        draw_network_window(panel, pred.get("window"), (width / img.shape[1], height / img.shape[0]), (u0, v0))
+    return panel
 
 
 def _mark_re_predictions(img: np.ndarray, record: dict[str, Any]) -> None:

@@ -138,18 +138,17 @@ class AttemptVideo:
         square: tuple[int, int, int] | None = None,
         label: str = "policy view",
     ) -> None:
-        """The policy's view with its predicted grasp drawn (or "no valid prediction"), for every later frame:
-        the square (u0, v0, side) of it around the work area where given (the table crop), else the middle."""
+        """The policy's view with its predicted grasp drawn (or "no valid prediction") and the network's window
+        outlined where the prediction carries one, for every later frame: the square (u0, v0, side) of it around
+        the work area where given (the table crop), else the middle."""
         start = time.perf_counter()
-        drawn = _overhead_panel(rgb, {"prediction": prediction}, rgb.shape[0])
-        h, w = drawn.shape[:2]
         if square is None:
+            h, w = rgb.shape[:2]
             side = min(h, w)
             square = ((w - side) // 2, (h - side) // 2, side)
-        u0, v0, side = square
-        panel = cv2.resize(
-            drawn[v0 : v0 + side, u0 : u0 + side], (self.panel_w, self.side_h), interpolation=cv2.INTER_AREA
-        )
+        panel = _overhead_panel(rgb, {"prediction": prediction}, self.side_h, square)
+        if panel.shape[:2] != (self.side_h, self.panel_w):  # a square cut short by the image's edge
+            panel = cv2.resize(panel, (self.panel_w, self.side_h), interpolation=cv2.INTER_AREA)
         panel = np.ascontiguousarray(panel)
         draw_label(panel, label + ("" if prediction else ": no valid prediction"), 4, 4)
         self.panel = panel
