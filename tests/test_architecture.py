@@ -29,6 +29,7 @@ PUBLIC_MODULES = {
     "graspsim.checkpoint",
     "graspsim.errors",
     "graspsim.map_adapter",
+    "graspsim.published",
     "graspsim.registry",
     "graspsim.toolkit",
 }

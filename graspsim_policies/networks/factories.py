@@ -15,7 +15,7 @@ segment-isolate-mask pipeline around DrGNet, graspsim_policies.target_selection)
 from __future__ import annotations
 
 import importlib
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -29,13 +29,14 @@ if TYPE_CHECKING:
     from graspsim_policies.registry import Architecture
 
 
-def build_network(arch: Architecture, input_kind: str) -> torch.nn.Module:
-    """A freshly initialised module of the architecture for `input_kind` input."""
+def build_network(arch: Architecture, input_kind: str, options: Mapping[str, Any] | None = None) -> torch.nn.Module:
+    """A freshly initialised module of the architecture for `input_kind` input.  options: constructor keywords
+    over the architecture's own (a published file's, e.g. GR-ConvNet's channel_size 16)."""
     if input_kind not in arch.inputs:
         raise PolicyError(f"network {arch.name!r} takes {', '.join(arch.inputs)} input, not {input_kind!r}")
     module_name, class_name = arch.module_class.split(":")
     cls = getattr(importlib.import_module(module_name), class_name)
-    return cls((arch.channels or INPUT_CHANNELS)[input_kind], **dict(arch.options))
+    return cls((arch.channels or INPUT_CHANNELS)[input_kind], **{**dict(arch.options), **dict(options or {})})
 
 
 def build_segmenter(classes: Sequence[str] | None = None) -> torch.nn.Module:
@@ -142,13 +143,22 @@ def untrained_policy(name: str, seed: int = 0, oracle_mask: bool = False, top_k:
 
 def _checked_payload(arch: Architecture, input_kind: str, name: str, path: Path) -> dict[str, Any]:
     """The checkpoint, its state_dicts decoded to float32 from the codec its "weights" key names
-    (graspsim.checkpoint: float32, float16 or int8 per channel), refused if it is another network's."""
+    (graspsim.checkpoint: float32, float16 or int8 per channel), refused if it is another network's.
+
+    A file that is not graspsim's checkpoint, for a network with a published layout (GG-CNN, GG-CNN2, GR-ConvNet),
+    is read as its authors publish it (published_layouts: a whole pickled model read without running it, or a
+    state dict), its names mapped onto graspsim's, with the "module_options" its weights need."""
     from graspsim.checkpoint import CheckpointError, decode_payload_state_dicts, read_checkpoint
+    from graspsim_policies.networks import published_layouts as published
 
     try:
         payload = read_checkpoint(path)  # weights only; a file that fails is one sentence naming it and why
     except CheckpointError as exc:
-        raise PolicyError(f"policy {name!r}: {exc}") from None
+        if not published.published_file(arch, path):
+            raise PolicyError(f"policy {name!r}: {exc}") from None
+        return published.published_payload(arch, input_kind, name, path)  # e.g. a whole pickled model
+    if published.reads_as_published(arch, payload):
+        return published.published_payload(arch, input_kind, name, path, payload)
     if not isinstance(payload, dict) or "state_dict" not in payload:
         raise PolicyError(f"policy {name!r}: checkpoint {path} is not a dict with a 'state_dict'")
     try:
@@ -197,7 +207,7 @@ def load_network_policy(
         )
     try:
         payload = _checked_payload(arch, input_kind, name, path)
-        module = build_network(arch, input_kind)
+        module = build_network(arch, input_kind, payload.get("module_options"))  # a published file's channels
         module.load_state_dict(payload["state_dict"])  # decoded to float32 by _checked_payload
         target = arch.adapter == "target" and not oracle_mask
         segmenter = _load_segmenter(payload, name, path) if target else None
