@@ -20,8 +20,8 @@ from graspsim.config import AttemptConfig
 from graspsim.protocol.runner import attempt_rng
 from graspsim.scene.scene import Scene
 from graspsim.sensors.camera import CAMERAS, RGBDCamera
-from graspsim.sensors.depth_noise import DepthNoiseModel
 from graspsim.sensors.lowlight import ColourSensorModel
+from graspsim.sensors.pipeline import depth_noise_model
 
 
 def median_ms(fn, repeats: int) -> float:
@@ -53,7 +53,7 @@ def main() -> None:
             t_rgb = median_ms(lambda c=cam: c.render_rgb(scene.data), args.repeats)
             t_depth = median_ms(lambda c=cam: c.render_depth(scene.data), args.repeats)
             colour = ColourSensorModel()
-            noise = DepthNoiseModel(s.depth_model, s.fx, s.baseline_m or 0.05)
+            noise = depth_noise_model(s)
             t_colour = median_ms(lambda c=colour, x=rgb: c.apply(x, rng), args.repeats)
             t_noise = median_ms(lambda n=noise, x=depth, K=s.K: n.apply(x, K, rng), args.repeats)
             models = t_colour + t_noise

@@ -714,12 +714,14 @@ def _film_one(request: Any, policy: Any, index: int, video: Path, speed: float) 
 def cmd_render(args: argparse.Namespace) -> int:
     from graspsim.protocol.inspect import render_light_sheet
     from graspsim.protocol.rig import Rig
+    from graspsim.sensors.camera import desk_scale_text
 
     config = _config(args)
     check_out(Path(args.out), "--out", folder=True)
     perturbations = config.sensor.perturbations
     config = dataclasses.replace(config, sensor=dataclasses.replace(config.sensor, perturbations=()))
     stats = render_light_sheet(Rig(config), args.seed, args.index, args.lights, args.out, perturbations)
+    print(desk_scale_text(config.sensor.camera, config.resolved_mount))
     print(f"{'level':<8}{'mean':>8}{'noise':>8}{'gain':>7}{'depth valid':>13}")
     for row in stats:
         print(

@@ -424,7 +424,7 @@ class SceneConfig(_Checked):
 class SensorConfig(_Checked):
     """The RGB-D camera and what happens between the renderer and the policy."""
 
-    camera: str = spec("femto_w", one_of(camera_names), camera_names)  # femto_w | d435i | kinect_v2
+    camera: str = spec("femto_w", one_of(camera_names), camera_names)  # femto_w | d435i | kinect_v2 | kinect_v1
     mount: str | None = spec(None, one_of(mount_names, optional=True), mount_names)  # None: the camera's own
     sensor_model: bool = spec(True, boolean)  # low-light colour model: auto-gain, shot and read noise, 8-bit, gamma
     depth_noise: DepthNoise = spec("on", one_of(lambda: DEPTH_NOISE), lambda: DEPTH_NOISE)  # off: ideal depth

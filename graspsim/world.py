@@ -7,9 +7,9 @@ graspsim/assets/scenes/tabletop.xml is the desk, floor and lights; graspsim/scen
 Three areas, from large to small:
 
 - the **desk** (`DESK_HALF_XY` about `DESK_CENTRE_XY`): the physical top, 1.2 x 1.05 m.  It covers every
-  fixed camera preset's footprint at desk height (femto_w 0.89 x 0.80 m, kinect_v2 0.98 x 0.81 m from
-  0.70 m) with margin, so the frame sees desk, not floor (as in the papers' set-ups), and reaches 0.15 m
-  behind the robot's base, which is bolted to it as a desk-mounted arm is;
+  fixed camera preset's footprint at desk height (femto_w 0.89 x 0.80 m, kinect_v1 0.85 x 0.64 m, kinect_v2
+  0.98 x 0.81 m from 0.70 m) with margin, so the frame sees desk, not floor (as in the papers' set-ups), and
+  reaches 0.15 m behind the robot's base, which is bolted to it as a desk-mounted arm is;
 - the **work area** (`WORK_AREA_HALF_XY`): the region policies are told about (`meta["workspace_px"]`), the
   square the map adapter crops around, and where an object counts as "on the table";
 - the **object area** (`OBJECT_AREA_XY`, `CLUTTER_AREA_XY` for a pile): where objects' centres are placed,
@@ -61,6 +61,15 @@ WRIST_OBSERVATION_CAMERA_POS = (0.0, 0.0, 0.62)
 
 # parked objects: rows of ten, 0.5 m apart so no two ever touch, far below and beside the desk
 PARK_ORIGIN = (2.0, -2.0, -0.4)
+
+
+def capture_height_m(mount: str) -> float:
+    """How high above the desk top the camera captures, looking straight down: the fixed mount's height, or
+    the wrist camera's in the observation pose the arm moves to first."""
+    heights = {"fixed": FIXED_CAMERA_POS[2], "wrist": WRIST_OBSERVATION_CAMERA_POS[2]}
+    if mount not in heights:
+        raise ValueError(f"unknown mount {mount!r}; known: {', '.join(heights)}")
+    return heights[mount] - DESK_TOP_Z
 
 
 def on_work_area(x: float, y: float, z: float) -> bool:

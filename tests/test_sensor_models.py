@@ -5,6 +5,8 @@ sparse grazing tests for depth); these tests hold them to the physical model wri
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -12,6 +14,9 @@ from graspsim.errors import SpecError
 from graspsim.sensors.camera import CAMERAS
 from graspsim.sensors.depth_noise import DepthNoiseModel
 from graspsim.sensors.lowlight import POISSON_BELOW_E, ColourSensorModel
+from graspsim.sensors.pipeline import depth_noise_model
+
+CAMERA_OF_KIND = {"tof": "femto_w", "stereo": "d435i", "structured_light": "kinect_v1"}
 
 
 def reference_colour(
@@ -188,11 +193,11 @@ def tilted_plane(K: np.ndarray, shape: tuple[int, int], tilt_deg: float, distanc
     return np.where((z > 0) & (z < 4.0), z, 0.0).astype(np.float32)
 
 
-@pytest.mark.parametrize("kind", ["tof", "stereo"])
+@pytest.mark.parametrize("kind", sorted(CAMERA_OF_KIND))
 @pytest.mark.parametrize("distance", [0.5, 1.0, 2.0])
 def test_depth_sigma_on_a_flat_plane_matches_the_reference(kind, distance):
-    spec = CAMERAS["femto_w"] if kind == "tof" else CAMERAS["d435i"]
-    model = DepthNoiseModel(kind, spec.fx, spec.baseline_m or 0.05)
+    spec = CAMERAS[CAMERA_OF_KIND[kind]]
+    model = depth_noise_model(spec)
     plane = np.full((spec.height, spec.width), distance, np.float32)
     ours = model.apply(plane, spec.K, np.random.default_rng(1))
     reference = reference_depth(plane, spec.K, model, np.random.default_rng(2))
@@ -200,7 +205,9 @@ def test_depth_sigma_on_a_flat_plane_matches_the_reference(kind, distance):
     assert (ours > 0).all()  # no edges, no grazing: every reading kept
     error, reference_error = ours.astype(np.float64) - distance, reference - distance
     assert error.std() == pytest.approx(reference_error.std(), rel=0.02)
-    assert error.std() == pytest.approx(float(model.sigma(np.array(distance))), rel=0.12)  # plus quantisation
+    step = 0.001 if kind == "tof" else distance**2 / (8 * model.focal_px * model.baseline_m)
+    expected = np.hypot(float(model.sigma(np.array(distance))), step / np.sqrt(12))  # plus quantisation
+    assert error.std() == pytest.approx(expected, rel=0.12)
     assert abs(error.mean() - reference_error.mean()) < 4 * error.std() / np.sqrt(error.size) + 1e-5
     # Gaussian in shape: tails and kurtosis of the standardised error (tof: its 1 mm steps are small at 2 m)
     if kind == "tof" and distance == 2.0:
@@ -209,17 +216,84 @@ def test_depth_sigma_on_a_flat_plane_matches_the_reference(kind, distance):
         assert (standard**4).mean() == pytest.approx(3.0, abs=0.1)
 
 
-@pytest.mark.parametrize("kind", ["tof", "stereo"])
+@pytest.mark.parametrize("kind", sorted(CAMERA_OF_KIND))
 def test_depth_is_quantised_in_the_sensor_steps(kind):
-    spec = CAMERAS["femto_w"] if kind == "tof" else CAMERAS["d435i"]
-    model = DepthNoiseModel(kind, spec.fx, spec.baseline_m or 0.05)
+    spec = CAMERAS[CAMERA_OF_KIND[kind]]
+    model = depth_noise_model(spec)
     rows, cols = np.mgrid[0:200, 0:300]
     depth = (0.5 + 0.002 * cols + 0.001 * rows).astype(np.float32)  # a gentle slope from 0.5 to 1.3 m
     out = model.apply(depth, spec.K, np.random.default_rng(1)).astype(np.float64)
     kept = out[out > 0]
     assert kept.size == out.size
-    steps = kept * 1000.0 if kind == "tof" else spec.fx * model.baseline_m / kept * 8.0  # mm, or 1/8 px
+    steps = kept * 1000.0 if kind == "tof" else model.focal_px * model.baseline_m / kept * 8.0  # mm, or 1/8 px
     assert np.abs(steps - np.round(steps)).max() < 2e-3
+
+
+def test_structured_light_steps_grow_with_the_square_of_depth():
+    """Khoshelham & Elberink's resolution: a 1/8 px disparity step is z^2 / (8 f b) of depth."""
+    model = depth_noise_model(CAMERAS["kinect_v1"])
+    steps = []
+    for z in (0.6, 1.2, 2.4):
+        levels = np.unique(model.quantise(np.linspace(z - 0.02, z + 0.02, 40_001)))
+        steps.append(float(np.median(np.diff(levels))))
+        assert steps[-1] == pytest.approx(z**2 / (8 * 580.0 * 0.075), rel=0.01), z
+    assert steps[1] / steps[0] == pytest.approx(4.0, rel=0.02) and steps[2] / steps[1] == pytest.approx(4.0, rel=0.02)
+    assert steps[0] == pytest.approx(0.0010, abs=0.0001)  # about 1 mm at 0.6 m, 1.6 cm at 2.4 m
+
+
+def reference_shadow(z: np.ndarray, K: np.ndarray, baseline_m: float, samples: int = 600) -> np.ndarray:
+    """Pixels the projector (baseline_m along the camera's +x) cannot light, by marching its ray to each
+    pixel's point: lit unless some point of the ray lies behind what the camera sees there (the scene as a
+    height field: a depth image's surfaces are solid behind)."""
+    h, w = z.shape
+    cols, rows = np.meshgrid(np.arange(w), np.arange(h))
+    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    x, y = (cols - cx) / fx * z, (rows - cy) / fy * z
+    shadowed = np.zeros(z.shape, bool)
+    near = z[z > 0].min()
+    for t in np.linspace(0.0, 1.0, samples)[:-1]:
+        s = near / np.where(z > 0, z, 1.0) * (1 - t) + t  # from the nearest surface's depth to the point
+        qx, qy, qz = baseline_m + s * (x - baseline_m), s * y, s * z
+        u = np.rint(fx * qx / qz + cx).astype(int)
+        v = np.rint(fy * qy / qz + cy).astype(int)
+        inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
+        seen = np.where(inside, z[np.clip(v, 0, h - 1), np.clip(u, 0, w - 1)], np.inf)
+        shadowed |= (seen > 0) & (seen < qz - 1e-4)
+    return shadowed & (z > 0)
+
+
+@pytest.mark.parametrize("top", [0.55, 0.62])
+def test_projector_shadow_is_a_band_left_of_a_raised_box(top):
+    """A box top at `top` on a desk at 0.70 m: the band on its -u side is f b (1/top - 1/desk) pixels wide,
+    and nothing else is lost (no dropout asked for, no grazing surface)."""
+    spec = CAMERAS["kinect_v1"]
+    model = dataclasses.replace(depth_noise_model(spec), edge_dropout=0.0)
+    depth = np.full((spec.height, spec.width), 0.70, np.float32)
+    depth[150:300, 250:400] = top
+    lost = model.apply(depth, spec.K, np.random.default_rng(0)) == 0
+    width = spec.fx * 0.075 * (1 / top - 1 / 0.70)
+    band = lost[150:300, :250]
+    assert np.abs(band.sum(axis=1) - width).max() <= 1.0, (band.sum(axis=1), width)
+    assert band[:, 250 - int(width) :].all()  # against the box's edge
+    lost[150:300, :250] = False
+    assert not lost.any()  # the box's top, its other sides, the desk elsewhere: every reading kept
+
+
+def test_projector_shadow_matches_marched_rays_on_a_cluttered_desk():
+    """Boxes, a cylinder-like step and a ramp on a tilted desk: the per-row scan is the ray-marched shadow."""
+    spec = CAMERAS["kinect_v1"].resized(200, 150)
+    z = tilted_plane(spec.K, (150, 200), 20.0, 0.72).astype(np.float64)
+    z[30:70, 40:80] -= 0.12
+    z[90:130, 120:150] -= 0.05
+    rows, cols = np.mgrid[0:150, 0:200]
+    z[(rows - 50) ** 2 + (cols - 150) ** 2 < 15**2] -= 0.08
+    z[100:140, 20:70] -= np.linspace(0.0, 0.1, 50)[None, :]  # rising towards +u: its far end casts a band
+    z = z.astype(np.float32)
+    model = dataclasses.replace(depth_noise_model(spec), edge_dropout=0.0, grazing_deg=90.0)
+    ours = model.apply(z, spec.K, np.random.default_rng(0)) == 0
+    expected = reference_shadow(z.astype(np.float64), spec.K, model.baseline_m)
+    assert expected.sum() > 150  # bands worth comparing
+    assert (ours != expected).sum() <= 0.02 * expected.sum(), ((ours & ~expected).sum(), (expected & ~ours).sum())
 
 
 def test_depth_dropout_at_a_step_edge():

@@ -1,23 +1,29 @@
 """Cameras, light levels, the low-light sensor model, depth noise and the interferences."""
 
 import dataclasses
+from pathlib import Path
 
 import mujoco
 import numpy as np
 import pytest
 
+from graspsim.cli import main
 from graspsim.config import AttemptConfig, SensorConfig
 from graspsim.errors import SpecError
 from graspsim.policy import PolicyRef, load_policy
+from graspsim.policy_check import camera_pose
 from graspsim.protocol.attempt import run_attempt
 from graspsim.protocol.inspect import render_light_sheet
 from graspsim.protocol.rig import Rig
-from graspsim.sensors.camera import CAMERAS
+from graspsim.sensors.camera import CAMERAS, MOUNTS, desk_metres_per_pixel, desk_scale_text
 from graspsim.sensors.depth_noise import DepthNoiseModel
 from graspsim.sensors.observation import Light
 from graspsim.sensors.perturb import PERTURBATIONS, apply_perturbations, parse_perturbation
 from graspsim.sensors.pipeline import SensorPipeline
 from graspsim.sensors.streams import NoiseStreams
+from graspsim.world import DESK_TOP_Z, FIXED_CAMERA_POS, WRIST_OBSERVATION_CAMERA_POS, capture_height_m
+
+REPO = Path(__file__).resolve().parents[1]
 
 
 @pytest.mark.parametrize("name", sorted(CAMERAS))
@@ -233,3 +239,80 @@ def test_no_interference_makes_a_reading_out_of_a_missing_one(name):
     out = apply_perturbations(rgb, depth, ((name, PERTURBATIONS[name].default),), NoiseStreams((4, 4, 1)))[1]
     read = out[out > 0]
     assert read.min() > 0.5 and read.max() < 0.9, (name, float(read.min()), float(read.max()))
+
+
+# ---- the Kinect v1 preset, and the desk's scale per camera and mount --------------------------------------------
+
+
+def test_kinect_v1_renders_640_by_480_with_its_K_and_the_projector_shadow():
+    """A scene under --camera kinect_v1: the Observation has the preset's size and K, and its depth loses a
+    band on the object's -u side (the projector's shadow, about f b (1/z_top - 1/z_desk) wide), not on its +u
+    side, where only the edge's dropouts are."""
+    spec = CAMERAS["kinect_v1"]
+    rig = Rig(AttemptConfig(sensor=SensorConfig(camera="kinect_v1")))
+    obs = rig.observe(0, 0)
+    assert obs.rgb.shape == (480, 640, 3) and obs.depth.shape == (480, 640)
+    assert np.array_equal(obs.K, spec.K) and (spec.fx, spec.fy, spec.cx, spec.cy) == (525.0, 525.0, 319.5, 239.5)
+    assert np.array_equal(rig.observe(0, 0).depth, obs.depth)  # the same draws again
+    ideal = rig.camera.render_depth(rig.scene.data)
+    desk = float(np.median(ideal))
+    raised = (ideal > 0) & (ideal < desk - 0.02)
+    rows = np.flatnonzero(raised.sum(axis=1) > 10)
+    left = right = expected = 0.0
+    for row in rows:
+        cols = np.flatnonzero(raised[row])
+        left += (obs.depth[row, cols[0] - 12 : cols[0]] == 0).sum()
+        right += (obs.depth[row, cols[-1] + 1 : cols[-1] + 13] == 0).sum()
+        expected += spec.fx * spec.baseline_m * (1 / ideal[row, cols[0]] - 1 / desk)
+    assert len(rows) > 20 and left > 3 * right, (left, right)
+    assert abs(left - expected) < 1.5 * len(rows), (left / len(rows), expected / len(rows))
+
+
+@pytest.mark.parametrize("mount", MOUNTS)
+@pytest.mark.parametrize("name", sorted(CAMERAS))
+def test_desk_metres_per_pixel_is_the_pinhole_scale(name, mount):
+    """Height above the desk over f, and what K makes of 10 cm of desk seen from where the camera captures."""
+    spec = CAMERAS[name]
+    height = (FIXED_CAMERA_POS if mount == "fixed" else WRIST_OBSERVATION_CAMERA_POS)[2] - DESK_TOP_Z
+    per_px = desk_metres_per_pixel(name, mount)
+    assert per_px == pytest.approx(height / spec.fx, rel=1e-12)
+    assert desk_metres_per_pixel(spec) == desk_metres_per_pixel(name, spec.mount)
+    T = camera_pose(AttemptConfig(sensor=SensorConfig(camera=name, mount=mount)), spec)
+    desk_points = np.array([[0.0, 0.0, DESK_TOP_Z], [0.1, 0.0, DESK_TOP_Z]])
+    in_camera = (desk_points - T[:3, 3]) @ T[:3, :3]
+    u = spec.fx * in_camera[:, 0] / in_camera[:, 2] + spec.cx
+    assert 0.1 / (u[1] - u[0]) == pytest.approx(per_px, rel=1e-9)
+
+
+def test_render_prints_the_desk_scale(tmp_path, capsys):
+    assert main(["render", "--camera", "kinect_v1", "--lights", "normal", "--out", str(tmp_path)]) == 0
+    first = capsys.readouterr().out.splitlines()[0]
+    assert first == desk_scale_text("kinect_v1", "fixed")
+    assert first == "kinect_v1 fixed: 1.33 mm/px at the desk, 224 px = 0.30 m, 300 px = 0.40 m"
+    assert np.load(tmp_path / "depth_normal.npy").shape == (480, 640)
+
+
+def desk_scale_rows() -> list[str]:
+    """The README's scale table, row by row, from desk_metres_per_pixel: each preset on its own mount first."""
+    rows = []
+    for name, spec in CAMERAS.items():
+        for mount in sorted(MOUNTS, key=lambda m: m != spec.mount):
+            per_px = desk_metres_per_pixel(spec, mount)
+            cells = (
+                f"`{name}`",
+                f"{mount} (its own)" if mount == spec.mount else mount,
+                f"{spec.width} × {spec.height}",
+                f"{spec.fx:g}",
+                f"{capture_height_m(mount):.2f} m",
+                f"{1000 * per_px:.2f}",
+                f"{224 * per_px:.2f} m",
+                f"{300 * per_px:.2f} m",
+            )
+            rows.append("| " + " | ".join(cells) + " |")
+    return rows
+
+
+def test_the_readme_scale_table_is_the_functions():
+    readme = (REPO / "README.md").read_text()
+    rows = desk_scale_rows()
+    assert [row for row in rows if row not in readme] == []

@@ -16,6 +16,7 @@ import numpy as np
 from mujoco.gl_context import GLContext
 
 from graspsim.sensors.observation import Light, Observation
+from graspsim.world import capture_height_m
 
 MOUNTS = ("fixed", "wrist")
 
@@ -33,10 +34,13 @@ class CameraSpec:
     cy: float
     min_depth_m: float
     max_depth_m: float
-    depth_model: str  # "tof" or "stereo": see sensors/depth_noise.py
+    depth_model: str  # "tof", "stereo" or "structured_light": see sensors/depth_noise.py
     mount: str  # default mount: "fixed" overhead or "wrist" (eye in hand)
     description: str = ""
-    baseline_m: float = 0.0  # stereo baseline, for the stereo depth-noise model
+    baseline_m: float = 0.0  # stereo or projector-camera baseline, for the disparity depth-noise models
+    # the depth camera's own focal length, where its disparity is counted in pixels other than the registered
+    # image's (0: fx); a resized image keeps it, the sensor's disparity steps do not change with the image
+    depth_focal_px: float = 0.0
 
     @property
     def K(self) -> np.ndarray:
@@ -63,7 +67,7 @@ class CameraSpec:
         return CameraSpec(
             f"{self.name}@{width}x{height}", width, height, self.fx * sx, self.fy * sy,
             (self.cx + 0.5) * sx - 0.5, (self.cy + 0.5) * sy - 0.5, self.min_depth_m, self.max_depth_m,
-            self.depth_model, self.mount, self.description, self.baseline_m,
+            self.depth_model, self.mount, self.description, self.baseline_m, self.depth_focal_px,
         )
         # fmt: on
 
@@ -88,6 +92,16 @@ CAMERAS: dict[str, CameraSpec] = {
         # cy 210; colour registered to depth.  At 0.70 m it sees 0.98 x 0.81 m of desk.
         CameraSpec("kinect_v2", 512, 424, 365.5, 365.5, 257.0, 210.0, 0.5, 4.5, "tof", "fixed",
                    "Microsoft Kinect v2-like ToF RGB-D, overhead"),
+        # Microsoft Kinect v1 (the camera of the Cornell grasping dataset), overhead.  640 x 480 with the RGB
+        # default intrinsics of ROS/OpenNI and the TUM RGB-D benchmark, fx = fy = 525, cx 319.5, cy 239.5 [a
+        # default, not a calibration: single units differ by a few per cent], depth registered to colour.
+        # Structured light: the IR projector 7.5 cm beside the IR camera, whose focal length is about 580 px
+        # (Khoshelham & Elberink 2012), counts disparity in 1/8 px.  Range 0.5-4 m: the readings OpenNI
+        # returns [Microsoft's SDK quotes 0.8-4 m in default mode, 0.4-3 m in near mode].  At 0.70 m it sees
+        # 0.85 x 0.64 m of desk.
+        CameraSpec("kinect_v1", 640, 480, 525.0, 525.0, 319.5, 239.5, 0.5, 4.0, "structured_light", "fixed",
+                   "Microsoft Kinect v1-like structured-light RGB-D, overhead", baseline_m=0.075,
+                   depth_focal_px=580.0),
     )
 }
 # fmt: on
@@ -98,6 +112,22 @@ def get_camera(name: str) -> CameraSpec:
         return CAMERAS[name]
     except KeyError:
         raise KeyError(f"unknown camera {name!r}; known: {', '.join(sorted(CAMERAS))}") from None
+
+
+def desk_metres_per_pixel(camera: str | CameraSpec, mount: str | None = None) -> float:
+    """Metres of desk one pixel spans where the camera captures (its height above the desk / f, looking
+    straight down; mount None: the preset's own).  A network trained on another dataset expects objects at
+    that dataset's scale, so this is the number to compare (fx: every preset has square pixels)."""
+    spec = get_camera(camera) if isinstance(camera, str) else camera
+    return capture_height_m(mount or spec.mount) / spec.fx
+
+
+def desk_scale_text(camera: str | CameraSpec, mount: str | None = None, windows: tuple[int, ...] = (224, 300)) -> str:
+    """One line for people: "femto_w fixed: 1.39 mm/px at the desk, 224 px = 0.31 m, 300 px = 0.42 m"."""
+    spec = get_camera(camera) if isinstance(camera, str) else camera
+    per_px = desk_metres_per_pixel(spec, mount)
+    spans = ", ".join(f"{n} px = {n * per_px:.2f} m" for n in windows)
+    return f"{spec.name} {mount or spec.mount}: {1000 * per_px:.2f} mm/px at the desk, {spans}"
 
 
 def camera_pose_opencv(model: mujoco.MjModel, data: mujoco.MjData, camera_id: int) -> np.ndarray:

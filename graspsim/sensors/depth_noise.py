@@ -4,7 +4,15 @@
   (measured on a Kinect; used here as the ToF sensors' figure [unconfirmed for ToF]); 1 mm quantisation.
 - `stereo` (D435i): RMS = z^2 * subpixel / (f_px * baseline) with subpixel 0.08 (Intel's tuning paper:
   about 1 / 4 / 15 mm at 0.5 / 1 / 2 m); quantised in disparity steps of 1/8 px.
-- Both lose readings (0) at depth discontinuities (a 4-neighbour more than `edge_jump_m` away: flying pixels
+- `structured_light` (Kinect v1): Nguyen et al.'s sigma_z, measured on this very sensor ("Modeling Kinect
+  Sensor Noise for Improved 3D Reconstruction and Tracking", 3DIMPVT 2012); quantised in disparity steps of
+  1/8 px of the IR camera (f about 580 px, projector baseline 7.5 cm), so a step is z^2 / (8 f b): 1.4 mm at
+  0.7 m, 7 cm at 5 m (Khoshelham & Elberink, "Accuracy and Resolution of Kinect Depth Data for Indoor Mapping
+  Applications", Sensors 2012).  Its projector sits `baseline_m` to the camera's +x (image +u) side, so the
+  pattern does not reach a band on the -u side of every raised object: those pixels get no reading (the
+  shadow's side as Kinect v1 depth images show it, left of objects [unconfirmed for a driver that mirrors
+  the image]; the registration's own holes are not modelled).
+- All lose readings (0) at depth discontinuities (a 4-neighbour more than `edge_jump_m` away: flying pixels
   removed; each such pixel is lost with probability `edge_dropout`) and at grazing angles (surface more than
   `grazing_deg` from facing the camera; its normal from the back-projected points' central differences, as
   numpy.gradient takes them, one-sided at the image border).  A pixel without a reading stays 0.
@@ -27,14 +35,14 @@ import numpy as np
 
 from graspsim.errors import SpecError
 
-_KINDS = ("tof", "stereo")
+_KINDS = ("tof", "stereo", "structured_light")
 _CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))  # a pixel and its 4 neighbours
 
 
 @dataclass(frozen=True)
 class DepthNoiseModel:
-    kind: str  # "tof" | "stereo"
-    focal_px: float
+    kind: str  # "tof" | "stereo" | "structured_light"
+    focal_px: float  # where disparity is counted: the stereo pair's, the structured-light IR camera's
     baseline_m: float = 0.05
     edge_jump_m: float = 0.03
     grazing_deg: float = 78.0
@@ -57,12 +65,13 @@ class DepthNoiseModel:
 
     def sigma(self, z: np.ndarray) -> np.ndarray:
         """Axial noise (m, rms) at depth z."""
-        if self.kind == "tof":
+        if self.kind != "stereo":
             return 0.0012 + 0.0019 * (z - 0.4) ** 2
         return z**2 * self.subpixel / (self.focal_px * self.baseline_m)
 
     def quantise(self, z: np.ndarray) -> np.ndarray:
-        """What the sensor reports for a true depth z: 1 mm steps (tof) or 1/8 px disparity steps (stereo)."""
+        """What the sensor reports for a true depth z: 1 mm steps (tof) or 1/8 px disparity steps (the
+        disparity sensors)."""
         if self.kind == "tof":
             return np.round(z * 1000.0) / 1000.0
         step = self.focal_px * self.baseline_m  # disparity (px) = f * b / z
@@ -79,6 +88,8 @@ class DepthNoiseModel:
         jump = np.flatnonzero(spread > np.float32(self.edge_jump_m))
         flat = out.reshape(-1)
         flat[self._grazing(z, spread, K)] = 0.0
+        if self.kind == "structured_light":  # geometry alone: no draws, so the others' streams are unchanged
+            out[_projector_shadow(z, float(K[0, 0]) * self.baseline_m)] = 0.0
         out[~(z > 0)] = 0.0  # no reading stays no reading
         flat[jump[rng.random(jump.size, dtype=np.float32) < self.edge_dropout]] = 0.0
         return out
@@ -87,7 +98,7 @@ class DepthNoiseModel:
         """quantise(z + sigma(z) * N(0, 1)) in float32, computed in place on the noise array (no temporaries)."""
         reading = _standard_normal(rng, z.size).reshape(z.shape)
         spread = _work("sigma", z.shape, np.float32)
-        if self.kind == "tof":
+        if self.kind != "stereo":
             np.subtract(z, np.float32(0.4), out=spread)
             cv2.multiply(spread, spread, dst=spread, scale=0.0019)
             spread += np.float32(0.0012)
@@ -137,6 +148,25 @@ class DepthNoiseModel:
             a, b = (col - cx) / fx, (row - cy) / fy
             turned = p * p + q * q + (1.0 + a * p + b * q) ** 2
             return steep[turned * (cos_limit**2 * (a * a + b * b + 1.0)) > 1.0]
+
+
+def _projector_shadow(z: np.ndarray, focal_baseline: float) -> np.ndarray:
+    """Bool (H, W): the pixels the projector's pattern does not reach, for a projector b to the camera's +x.
+
+    The point seen at column u and depth z lies on the projector's ray through p = u - f b / z (f in the
+    image's pixels); a row is one epipolar plane, and along a ray the nearer point is seen further along +u.
+    So a pixel is shadowed when a pixel further along +u reaches a smaller p: a nearer surface (with the side
+    faces a depth jump hides) crosses its ray.  A pixel's surface spans its footprint, so it reaches half a
+    pixel towards -u (p - 1/2): behind a step from z1 up to z0 the band is then f b (1/z1 - 1/z0) pixels
+    wide on average, as the continuous edge casts it.  Pixels without a reading cast no shadow."""
+    with np.errstate(divide="ignore"):
+        ray = np.arange(z.shape[1], dtype=np.float32) - np.float32(focal_baseline) / z
+    ray[~(z > 0)] = np.inf
+    reach = np.minimum.accumulate(ray[:, :0:-1], axis=1)[:, ::-1]  # column u: the least p over columns > u
+    reach -= np.float32(0.5)
+    shadow = np.zeros(z.shape, dtype=bool)
+    np.greater(ray[:, :-1], reach, out=shadow[:, :-1])
+    return shadow
 
 
 def _neighbour_spread(z: np.ndarray) -> np.ndarray:

@@ -17,16 +17,17 @@ from graspsim.sensors.perturb import apply_perturbations
 from graspsim.sensors.streams import NoiseStreams
 
 
+def depth_noise_model(camera: CameraSpec) -> DepthNoiseModel:
+    """The camera's depth noise: its kind, the focal length its disparity is counted in, its baseline."""
+    return DepthNoiseModel(camera.depth_model, camera.depth_focal_px or camera.fx, camera.baseline_m or 0.05)
+
+
 class SensorPipeline:
     def __init__(self, camera: CameraSpec, config: SensorConfig) -> None:
         if config.depth_noise not in ("on", "off"):
             raise ValueError(f"depth_noise must be 'on' or 'off', got {config.depth_noise!r}")
         self.colour = ColourSensorModel() if config.sensor_model else None
-        self.depth = (
-            DepthNoiseModel(camera.depth_model, camera.fx, camera.baseline_m or 0.05)
-            if config.depth_noise == "on"
-            else None
-        )
+        self.depth = depth_noise_model(camera) if config.depth_noise == "on" else None
         self.perturbations = config.perturbations
 
     def process(
