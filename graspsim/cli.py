@@ -378,16 +378,15 @@ POLICY_HELP = (
 )
 
 
+POLICY_ARG_HELP = (
+    "keyword argument for the policy factory (repeatable); a value that reads as an int, a float or true/false is "
+    "passed as one"
+)
+
+
 def _add_policy_args(p: argparse.ArgumentParser, default: str | None) -> None:
     p.add_argument("--policy", default=default, required=default is None, metavar="SPEC", help=POLICY_HELP)
-    p.add_argument(
-        "--policy-arg",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="keyword argument for the policy factory (repeatable); a value that reads as an int, a float or "
-        "true/false is passed as one",
-    )
+    p.add_argument("--policy-arg", action="append", default=[], metavar="KEY=VALUE", help=POLICY_ARG_HELP)
     p.add_argument(
         "--oracle-mask",
         action="store_true",

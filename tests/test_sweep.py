@@ -236,6 +236,42 @@ def test_a_cell_where_the_policy_fails_exits_3_unless_allowed(tmp_path, capsys):
     assert main([*argv, "--allow-errors", "--out", str(tmp_path / "out")]) == 0
 
 
+def test_policy_args_reach_every_policy_of_the_sweep(tmp_path, capsys):
+    """`--policy-arg` as `graspsim run` takes it: every policy's factory gets it, every cell's run.json and
+    folder name record it; a bad one is refused in one line before any folder."""
+    source = """
+        from graspsim import GraspPrediction
+
+        class Centre:
+            inputs = "depth"
+
+            def __init__(self, width):
+                self.width = width
+
+            def predict(self, obs):
+                return GraspPrediction(obs.width / 2, obs.height / 2, 0.0, self.width)
+
+        def make_policy(width=30.0):
+            return Centre(width)
+        """
+    for name in ("sized", "other"):
+        (tmp_path / f"{name}.py").write_text(textwrap.dedent(source))
+    policies = f"{tmp_path / 'sized.py'}:make_policy,{tmp_path / 'other.py'}:make_policy"
+    argv = ["sweep", "--policy", policies, "--lights", "normal", "--attempts", "1", "--quiet"]
+    out = tmp_path / "out"
+    assert main([*argv, "--policy-arg", "width=44", "--out", str(out)]) == 0
+    capsys.readouterr()
+    for name in ("sized", "other"):
+        cell = out / f"{name}+width=44" / "light-normal"
+        assert json.loads((cell / "run.json").read_text())["policy"]["args"] == {"width": 44}
+        (record,) = read_journal(cell / "attempts.jsonl").values()
+        assert record["prediction"]["width"] == 44.0
+    for bad, says in (("width", "expected key=value"), ("size=3", "'size' is not a parameter of its factory")):
+        line = _refused([*argv, "--policy-arg", bad, "--out", str(tmp_path / "bad")], capsys)
+        assert "--policy-arg" in line and says in line, line
+        assert not (tmp_path / "bad").exists()
+
+
 def test_perturbation_sets_and_cell_folders():
     assert parse_perturbation_set("none") == ()
     assert parse_perturbation_set("gaussian_noise=0.05, salt_pepper") == (

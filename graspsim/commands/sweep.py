@@ -12,7 +12,7 @@ from typing import Any
 from graspsim import cli
 from graspsim.config import AttemptConfig
 from graspsim.errors import SpecError
-from graspsim.policy import PolicyRef, check_policy_text
+from graspsim.policy import PolicyRef, check_policy_text, parse_policy_args
 
 DEFAULT_ATTEMPTS = 200
 ALL_LIGHTS = ("normal", "A", "B", "C", "D")
@@ -91,6 +91,13 @@ def _add_grid_flags(parser: argparse.ArgumentParser) -> None:
         help=f"comma-separated policies, one table row each; {cli.POLICY_HELP}",
     )
     parser.add_argument(
+        "--policy-arg",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help=f"{cli.POLICY_ARG_HELP}; given to every policy of the sweep, and part of each cell's folder name",
+    )
+    parser.add_argument(
         "--lights",
         type=cli._light_levels,
         default=None,
@@ -142,12 +149,14 @@ def _add_run_flags(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _policies(text: str) -> tuple[PolicyRef, ...]:
+def _policies(text: str, policy_args: list[str]) -> tuple[PolicyRef, ...]:
+    """The --policy list, each with every --policy-arg (as `graspsim run` takes them)."""
     check_policy_text(text, "--policy")
     specs = list(dict.fromkeys(spec.strip() for spec in text.split(",") if spec.strip()))
     if not specs:
         raise SpecError("command line", "--policy", text, "expected one or more policies, P1,P2,...")
-    return tuple(PolicyRef(spec) for spec in specs)
+    pairs = parse_policy_args(policy_args)
+    return tuple(PolicyRef(spec, pairs) for spec in specs)
 
 
 # a protocol field a sweep flag overrides -> the flag, so a refused override names what the user typed
@@ -211,7 +220,7 @@ def sweep_request(args: argparse.Namespace) -> Any:
     """The SweepRequest the flags (and the protocol file) describe; every mistake is refused here."""
     from graspsim.protocol.sweep import SweepRequest
 
-    policies = _policies(args.policy)
+    policies = _policies(args.policy, args.policy_arg)
     protocol = _protocol(args)
     sets = _perturbation_sets(args, protocol)
     if protocol is None:
