@@ -28,7 +28,8 @@ class GraspPrediction:
 
     u, v: grasp centre in pixels; angle: radians in (-pi/2, pi/2], the direction the jaws close along,
     from the image x axis towards image y; width: jaw opening in pixels; quality: the policy's score;
-    height: optional jaw size in pixels.
+    height: optional jaw size in pixels; window: optional (u0, v0, u1, v1), the part of the observation the
+    network saw (the map adapter's crop), so every view of the attempt can outline it.
     """
 
     u: float
@@ -37,9 +38,16 @@ class GraspPrediction:
     width: float
     quality: float = 1.0
     height: float | None = None
+    window: tuple[float, float, float, float] | None = None
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        """The record's `prediction`: every field, `window` only where a network's crop gave one."""
+        out = asdict(self)
+        if self.window is None:
+            del out["window"]
+        else:
+            out["window"] = [float(x) for x in self.window]
+        return out
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,9 @@ graspsim's built-ins and any installed package's, through the `graspsim.policies
 `module:factory`, `path/to/file.py:factory` (the factory is called with the `--policy-arg key=value` pairs), or
 a map network file: TorchScript `path/model.pt` or a `torch.export` program `path/model.pt2`.
 
-A network file says how it is fed (input kind, side, RGB centring) in, first to last: `--policy-arg` keys, a
+A network file says how it is fed (graspsim.feeding: input kind, side, channel order, angle convention, width unit,
+depth kind, hole filling, normalisation, crop, training scale, or a `profile` bundling a reference pipeline's) in,
+first to last: `--policy-arg` keys, a
 `graspsim.json` extra file inside it (`torch.jit.save(..., _extra_files=...)`, `torch.export.save(...,
 extra_files=...)`), a JSON sidecar `model.pt2.json` beside it, the `graspsim_*` attributes of a scripted module,
 and the input shape a `.pt2` program was exported with.  The first that says a thing wins; a `.pt2` program's
@@ -32,6 +34,8 @@ from types import ModuleType
 from typing import Any, Protocol
 
 from graspsim.errors import PolicyError, is_control_character
+from graspsim.feeding import FEED_KEYS as FEEDING_KEYS
+from graspsim.feeding import PROFILE_KEY, FeedError, feed_from
 from graspsim.grasp import GraspPrediction
 from graspsim.registry import registered_policies
 from graspsim.sensors.observation import Observation
@@ -137,15 +141,13 @@ def _import_factory(spec: str) -> Any:
 @contextlib.contextmanager
 def _folder_on_import_path(folder: str) -> Iterator[None]:
     """The policy file's folder first on sys.path while it is imported, as `python file.py` has it, so the
-    file imports the modules beside it.  Afterwards the folder stays on the path, last: a neighbour imported
-    lazily inside predict() is still found, and nothing in the folder shadows a package imported later."""
-    sys.path.insert(0, folder)
-    try:
+    file imports the modules beside it, but never graspsim's own packages.  Afterwards the folder is searched
+    last, off sys.path: a neighbour imported lazily inside predict() is still found, nothing installed is
+    shadowed, and a spawned worker does not inherit it before it imports graspsim (graspsim.policy_folder)."""
+    from graspsim.policy_folder import folder_first
+
+    with folder_first(folder):
         yield
-    finally:
-        sys.path.remove(folder)  # the entry inserted above (the first occurrence)
-        if folder not in sys.path:
-            sys.path.append(folder)
 
 
 def _import_file(spec: str, path: Path) -> ModuleType:
@@ -285,8 +287,10 @@ def policy_needs(policy: object) -> frozenset[str]:
 TORCHSCRIPT_SUFFIXES = (".pt", ".pth", ".ts", ".torchscript")
 EXPORT_SUFFIXES = (".pt2",)
 NETWORK_SUFFIXES = TORCHSCRIPT_SUFFIXES + EXPORT_SUFFIXES
-NETWORK_FILE_ARGS = ("input", "size", "top_k", "rgb_centred", "crop")  # the --policy-arg keys a network file takes
-FEED_KEYS = ("input", "size", "rgb_centred", "crop")  # what graspsim.json, a sidecar or the attributes may declare
+# what graspsim.json, a sidecar or the attributes may declare: every convention of the feed (graspsim.feeding)
+# and a profile that supplies the ones not declared
+FEED_KEYS = (*FEEDING_KEYS, PROFILE_KEY)
+NETWORK_FILE_ARGS = (*FEED_KEYS, "top_k")  # the --policy-arg keys a network file takes
 GRASPSIM_JSON = "graspsim.json"  # the extra file inside a network file that says how to feed it
 DEFAULT_INPUT_KIND = "depth"
 DEFAULT_INPUT_SIZE = 224
@@ -363,7 +367,7 @@ def _read_network_file(path: Path, spec: str) -> tuple[Any, str, str, tuple[int 
 
 
 def _declared_feed(text: str, where: str, spec: str) -> dict[str, Any]:
-    """The keys of a graspsim.json (embedded or sidecar): input, size, rgb_centred."""
+    """The keys of a graspsim.json (embedded or sidecar): FEED_KEYS."""
     if not text.strip():
         return {}
     try:
@@ -382,24 +386,19 @@ _EXPECTED = {
     "input": f"one of {', '.join(CHANNELS)}",
     "size": "an integer side in pixels, at least 8",
     "top_k": "a positive integer",
-    "rgb_centred": "true or false",
-    "crop": "table (the table square resized to the input) or native (the input side in native pixels)",
 }
 
 
 def _checked_value(key: str, value: Any, where: str, spec: str) -> Any:
-    """The value of a feed key or top_k, or a PolicyError naming where the bad value was declared."""
+    """The value of input, size or top_k, or a PolicyError naming where the bad value was declared (the other
+    feed keys are checked by graspsim.feeding.Feed, which names them as well)."""
     integer = isinstance(value, int) and not isinstance(value, bool)
     if key == "input":
         ok = isinstance(value, str) and value in CHANNELS
-    elif key == "rgb_centred":
-        ok = isinstance(value, bool)
-    elif key == "crop":
-        from graspsim.map_adapter import CROP_MODES  # imported already by load_network_file (it needs torch)
-
-        ok = isinstance(value, str) and value in CROP_MODES
-    else:
+    elif key in ("size", "top_k"):
         ok = integer and value >= (8 if key == "size" else 1)
+    else:
+        return value
     if not ok:
         raise PolicyError(f"--policy {spec!r}: {key} = {value!r} ({where}) must be {_EXPECTED[key]}")
     return value
@@ -471,18 +470,22 @@ def load_network_file(path_text: str, **kwargs: Any) -> Policy:
             if key not in values:
                 values[key], sources[key] = _checked_value(key, value, where, spec), where
     _apply_program_shape(values, sources, shape, spec)
-    if "input" not in values:
+    if "input" not in values and PROFILE_KEY not in values:
         traced = ", and a torch.jit.trace'd module keeps no Python attributes" if fmt == "traced" else ""
         values["input"], sources["input"] = DEFAULT_INPUT_KIND, NOT_DECLARED + traced
+    if "size" not in values and PROFILE_KEY not in values:
+        values["size"], sources["size"] = DEFAULT_INPUT_SIZE, "by default"
     top_k = _checked_value("top_k", kwargs.get("top_k", 1), "--policy-arg", spec)
-    return MapNetworkPolicy(
-        module,
-        values["input"],
-        values.get("size", DEFAULT_INPUT_SIZE),
-        name=path.stem,
-        top_k=top_k,
-        rgb_centred=values.get("rgb_centred"),
-        input_source=sources["input"],
-        crop=values.get("crop", "table"),
-        crop_source=sources.get("crop", "by default: nothing declares graspsim_crop"),
-    )
+    feed, feed_sources = declared_feed(values, sources, spec)
+    if "crop" not in values and PROFILE_KEY not in values:
+        feed_sources["crop"] = "by default: nothing declares graspsim_crop"
+    return MapNetworkPolicy(module, name=path.stem, top_k=top_k, feed=feed, feed_sources=feed_sources)
+
+
+def declared_feed(values: Mapping[str, Any], sources: Mapping[str, str], spec: str) -> tuple[Any, dict[str, str]]:
+    """The graspsim.feeding.Feed that the declared values ask for (a profile's where they name one), and where
+    each key came from; a bad value is one PolicyError naming the key, the value and where it was declared."""
+    try:
+        return feed_from({key: (values[key], sources[key]) for key in values})
+    except FeedError as exc:
+        raise PolicyError(f"--policy {spec!r}: {exc}") from None

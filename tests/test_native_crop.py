@@ -144,12 +144,11 @@ def test_the_q_peak_comes_back_at_the_right_observation_pixel(mode: str) -> None
     row, col, size = 40, 100, 224
     policy = MapNetworkPolicy(PeakAt(row, col), "depth", size, crop=mode)
     [grasp] = policy.predict(obs)
-    crop = crop_for(obs, size, mode)
-    if mode == "native":
-        expected = (crop.u0 + col, crop.v0 + row)
-    else:  # pixel centres: network pixel c covers observation [u0 + c*s, u0 + (c+1)*s)
-        expected = (crop.u0 + (col + 0.5) * crop.scale - 0.5, crop.v0 + (row + 0.5) * crop.scale - 0.5)
+    crop = policy.windows(obs)[0]  # tiles: every window peaks alike, and the first of equals wins
+    # pixel centres: network pixel c covers observation [u0 + c*s, u0 + (c+1)*s) (s = 1 unresized)
+    expected = (crop.u0 + (col + 0.5) * crop.scale - 0.5, crop.v0 + (row + 0.5) * crop.scale - 0.5)
     assert (grasp.u, grasp.v) == pytest.approx(expected)
+    assert grasp.window == (crop.u0, crop.v0, crop.u0 + crop.side, crop.v0 + crop.side)
     assert grasp.width == pytest.approx(0.2 * 150 * crop.scale, rel=1e-3)
     assert grasp.angle == pytest.approx(0.0, abs=1e-6)
 
@@ -172,7 +171,7 @@ def test_a_native_crop_too_large_for_the_image_names_what_chose_it() -> None:
 
 def test_a_bad_mode_is_refused_naming_the_value_and_the_modes() -> None:
     obs = _observation()
-    expected = r"crop must be one of 'table', 'native', got 'centre'"
+    expected = r"crop must be one of 'table', 'native', 'object', 'tiles', got 'centre'"
     for call in (
         lambda: check_crop_mode("centre"),
         lambda: crop_for(obs, 224, "centre"),
@@ -213,7 +212,7 @@ def test_graspsim_json_declares_the_crop_and_nothing_means_table(tmp_path: Path)
 
 def test_a_file_with_a_bad_crop_is_refused_at_load(tmp_path: Path) -> None:
     path = _save_scripted(PeakAt(20, 30, crop="centre"), tmp_path / "bad.pt")
-    with pytest.raises(PolicyError, match=r"crop = 'centre' \(the module's graspsim_\* attributes\) must be table"):
+    with pytest.raises(PolicyError, match=r"crop = 'centre' must be one of table, native, object, tiles .*\(the module's graspsim_\* attributes\)"):
         load_policy(PolicyRef(str(path)))
 
 

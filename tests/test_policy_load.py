@@ -161,7 +161,7 @@ def test_an_unknown_policy_arg_on_a_network_file_lists_the_accepted_keys(refused
     refused_at_load(
         out,
         *("--policy", str(path), "--policy-arg", "sz=160"),
-        expected=("--policy-arg 'sz' is not accepted for a network file", "accepted: input, size, top_k, rgb_centred"),
+        expected=("--policy-arg 'sz' is not accepted for a network file", "accepted: input, size, channels, angle"),
     )
 
 

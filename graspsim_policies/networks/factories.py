@@ -74,12 +74,20 @@ def wrap_network(
     adapter_args: dict[str, Any] | None = None,
     crop: str = "table",
     crop_source: str = "the default",
+    feed: dict[str, tuple[Any, str]] | None = None,
 ) -> Any:
     """A module (trained or not) as a policy, through its architecture's adapter.  crop: the map adapter's
-    crop mode (graspsim.map_adapter.CROP_MODES), "native" for weights trained at a dataset's own pixel scale."""
-    from graspsim.map_adapter import CROP_MODES, MapNetworkPolicy
+    crop mode (graspsim.map_adapter.CROP_MODES), "native" for weights trained at a dataset's own pixel scale.
+    feed: {key: (value, where declared)} of graspsim.feeding's keys (a profile, the channel order, the angle
+    convention...), for weights trained elsewhere; map networks only."""
+    from graspsim.map_adapter import CROP_MODES
 
     size = int(size or arch.size)
+    if feed and arch.adapter != "map":
+        raise PolicyError(
+            f"policy {name!r}: --policy-arg {next(iter(feed))} applies only to map networks; {arch.name} is fed by"
+            f" its {arch.adapter} adapter (crop is the one feed key it takes)"
+        )
     if oracle_mask and arch.adapter != "target":
         raise PolicyError(f"policy {name!r}: --oracle-mask applies only to target-class networks (drgnet)")
     if crop not in CROP_MODES:
@@ -87,7 +95,7 @@ def wrap_network(
             f"policy {name!r}: crop {crop!r} ({crop_source}) is not a crop mode; accepted: {', '.join(CROP_MODES)}"
         )
     if arch.adapter == "map":
-        return MapNetworkPolicy(module, input_kind, size, name=name, top_k=top_k, crop=crop, crop_source=crop_source)
+        return _map_policy(arch, input_kind, name, module, top_k, size, crop, crop_source, feed or {})
     if arch.adapter == "grid":
         from graspsim_policies.mmfusion_policy import GridRegressionPolicy
 
@@ -104,6 +112,37 @@ def wrap_network(
         top_k=top_k,
         crop=crop,
     )
+
+
+def _map_policy(
+    arch: Architecture,
+    input_kind: str,
+    name: str,
+    module: torch.nn.Module,
+    top_k: int,
+    size: int,
+    crop: str,
+    crop_source: str,
+    feed: dict[str, tuple[Any, str]],
+) -> Any:
+    """A map network behind graspsim's adapter, fed as declared: the row's input kind at the checkpoint's size and
+    crop, overridden by a profile and any feed key given; a profile for other images than the row's is refused."""
+    from graspsim.feeding import Feed, FeedError, feed_from
+    from graspsim.map_adapter import MapNetworkPolicy
+
+    default = Feed(input=input_kind, size=size, crop=crop, rgb_centred=dict(arch.options).get("rgb_centred", True))
+    declared = {"crop": (crop, crop_source), **feed} if "profile" not in feed or crop_source.startswith("--") else feed
+    try:
+        chosen, sources = feed_from(declared, default)
+    except FeedError as exc:
+        raise PolicyError(f"policy {name!r}: {exc}") from None
+    if chosen.input != input_kind:
+        raise PolicyError(
+            f"policy {name!r}: it sees {input_kind} input, and {sources['input']} feeds {chosen.input}; choose the"
+            f" policy of that input, or declare --policy-arg input={input_kind}"
+        )
+    sources.setdefault("crop", crop_source)
+    return MapNetworkPolicy(module, name=name, top_k=top_k, feed=chosen, feed_sources=sources)
 
 
 def untrained_network_policy(
@@ -193,11 +232,34 @@ def load_network_policy(
     top_k: int = 1,
     oracle_mask: bool = False,
     crop: str | None = None,
+    profile: str | None = None,
+    channels: str | None = None,
+    angle: str | None = None,
+    angle_of: str | None = None,
+    width_unit: float | None = None,
+    depth: str | None = None,
+    holes: str | None = None,
+    depth_norm: str | None = None,
+    scale: float | str | None = None,
 ) -> Any:
-    """The built-in network policy `name`, loaded from its checkpoint (refused, naming the path, without one).
+    """The built-in network policy `name`, loaded from its checkpoint (refused, naming the path, without one): a
+    graspsim checkpoint, or a file as its authors publish it (graspsim_policies.networks.published_layouts).
 
     crop: the map adapter's crop mode; None takes the checkpoint's "crop" key (how its network was trained),
-    else "table"."""
+    else "table".  profile and the other feed keys (graspsim.feeding): how weights trained elsewhere are fed,
+    e.g. profile="grconvnet-cornell" for the authors' Cornell GR-ConvNet."""
+    given = {
+        "profile": profile,
+        "channels": channels,
+        "angle": angle,
+        "angle_of": angle_of,
+        "width_unit": width_unit,
+        "depth": depth,
+        "holes": holes,
+        "depth_norm": depth_norm,
+        "scale": scale,
+    }
+    feed = {key: (value, f"--policy-arg {key}") for key, value in given.items() if value is not None}
     path = Path(checkpoint) if checkpoint else Path(default_checkpoint)
     if not path.is_file():
         raise PolicyError(
@@ -227,6 +289,7 @@ def load_network_policy(
         classes=tuple(classes) if classes else None,
         oracle_mask=oracle_mask,
         adapter_args=payload.get("adapter_args"),
+        feed=feed,
         **_crop_choice(crop, payload, path),
     )
 
