@@ -212,7 +212,8 @@ def test_graspsim_json_declares_the_crop_and_nothing_means_table(tmp_path: Path)
 
 def test_a_file_with_a_bad_crop_is_refused_at_load(tmp_path: Path) -> None:
     path = _save_scripted(PeakAt(20, 30, crop="centre"), tmp_path / "bad.pt")
-    with pytest.raises(PolicyError, match=r"crop = 'centre' must be one of table, native, object, tiles .*\(the module's graspsim_\* attributes\)"):
+    expected = r"crop = 'centre' must be one of table, native, object, tiles .*\(the module's graspsim_\* attributes\)"
+    with pytest.raises(PolicyError, match=expected):
         load_policy(PolicyRef(str(path)))
 
 
