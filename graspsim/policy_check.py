@@ -272,9 +272,13 @@ def is_map_network(policy: object) -> bool:
     return adapter is not None and isinstance(policy, adapter.MapNetworkPolicy)
 
 
-def check_policy(policy: Any, config: AttemptConfig, spec: str) -> None:
+def check_policy(policy: Any, config: AttemptConfig, spec: str) -> list[str]:
     """Raise PolicyError unless the policy takes a probe observation of the protocol's camera and returns
-    what the contract says (for a map network, its forward's outputs too) within the per-attempt time limit."""
+    what the contract says (for a map network, its forward's outputs too) within the per-attempt time limit.
+    A map network also grasps the probe bars of graspsim.feed_check: one fed against its conventions (a
+    mirrored or turned angle, another scale, grasps beside the bars) is refused naming what to set.  Returns the
+    notes a run's header carries where the evidence is weaker than a refusal (another channel order grasps the
+    bars better, a crop overriding its profile's)."""
     from graspsim.protocol.attempt import PolicyTimeout, call_with_time_limit
 
     needs = _check_needs(policy, spec)
@@ -282,9 +286,16 @@ def check_policy(policy: Any, config: AttemptConfig, spec: str) -> None:
     limit_s = config.execution.policy_timeout_s
     if is_map_network(policy):
         # the user's part of a map network is its forward; predict around it is graspsim's adapter, so one
-        # forward (which for a large network costs seconds on a CPU) is the whole check
+        # forward (which for a large network costs seconds on a CPU) is the contract's check, and the probe
+        # bars are the feed's
         check_map_network(policy, obs, spec, limit_s)
-        return
+        from graspsim.feed_check import judge
+
+        verdict = judge(policy, config, spec)
+        if verdict.refusal:
+            raise PolicyError(verdict.refusal)
+        policy.note = verdict.note
+        return [verdict.note] if verdict.note else []
     try:
         raw = call_with_time_limit(policy.predict, obs, limit_s)
     except PolicyTimeout:
@@ -295,6 +306,7 @@ def check_policy(policy: Any, config: AttemptConfig, spec: str) -> None:
             f" {obs.width}x{obs.height} {config.sensor.camera}; needs {sorted(needs) or 'nothing extra'})"
         ) from exc
     check_predictions(raw, spec)
+    return []
 
 
 __all__ = [
