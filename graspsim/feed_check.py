@@ -204,6 +204,7 @@ class Verdict:
     refusal: str = ""
     note: str = ""
     report: ProbeReport | None = None
+    spec_text: str = ""  # how the refusal names the policy (a cached verdict renames it)
 
 
 def _mirrored_text(report: ProbeReport) -> str:
@@ -238,16 +239,18 @@ def judge(policy: Any, config: AttemptConfig, spec: str) -> Verdict:
     if feed.input == "rgbd":
         other = "rgb-first" if feed.channels == "depth-first" else "depth-first"
         alternatives[f"channels={other}"] = measure(policy, probes, channels=other)
-    best_name, best = max(alternatives.items(), key=lambda kv: kv[1].on_bar, default=("", None))
-    trained = declared.on_bar >= JUDGE_MIN_ON_BAR or (best is not None and best.on_bar >= JUDGE_MIN_ON_BAR)
-    if not trained:
+    seeing = {name: report for name, report in alternatives.items() if _sees_bars(report)}
+    if not _sees_bars(declared) and not seeing:
         return Verdict(report=declared)  # untrained, or blind to synthesised bars: not judged
-    where = f"--policy {spec!r}: on the probe bars (bars of known angle and width, graspsim.feed_check)"
+    named = f"--policy {spec!r}"
+    where = f"{named}: on the probe bars (bars of known angle and width, graspsim.feed_check)"
     if declared.on_bar < JUDGE_MIN_ON_BAR:
+        best_name, best = max(seeing.items(), key=lambda kv: kv[1].on_bar)
         return Verdict(
             refusal=f"{where}: {declared.on_bar} of {len(probes)} grasps landed on the bars as declared against"
             f" {best.on_bar} with {best_name}; set {best_name}",
             report=declared,
+            spec_text=named,
         )
     errors = {turn: declared.angle_error(turn) for turn in ("declared", "reversed", "turned", "both")}
     if errors["declared"] > REFUSE_ANGLE_DEG:
@@ -264,6 +267,7 @@ def judge(policy: Any, config: AttemptConfig, spec: str) -> Verdict:
                 refusal=f"{where}: {_mirrored_text(declared)}: {looks} (declared angle={feed.angle}"
                 f" angle_of={feed.angle_of}; {key} from {sources.get(key, 'the default')}); set {fix}",
                 report=declared,
+                spec_text=named,
             )
     ratio = declared.width_ratio
     low, high = SCALE_REFUSE_RATIOS
@@ -273,6 +277,7 @@ def judge(policy: Any, config: AttemptConfig, spec: str) -> Verdict:
             f" another scale than it was trained at (crop {feed.crop} from {sources.get('crop', 'the default')},"
             f" scale {feed.scale_mm}); set the crop or scale it was trained with (README: feeding a network)",
             report=declared,
+            spec_text=named,
         )
     notes = [_crop_note(feed, sources, probes[0].obs)]
     for name, report in alternatives.items():
@@ -282,6 +287,14 @@ def judge(policy: Any, config: AttemptConfig, spec: str) -> Verdict:
                 f" ({report.describe()}, against {declared.describe()}): check the channel order"
             )
     return Verdict(note="; ".join(n for n in notes if n), report=declared)
+
+
+def _sees_bars(report: ProbeReport) -> bool:
+    """Whether a network finds the bars and aims along them under some reading of its angle: a trained one does;
+    an untrained one (or a map that peaks in the same place whatever it is shown) does not."""
+    if report.on_bar < JUDGE_MIN_ON_BAR:
+        return False
+    return min(report.angle_error(turn) for turn in ("declared", "reversed", "turned", "both")) < REFUSE_ANGLE_DEG / 2
 
 
 def _better(other: ProbeReport, declared: ProbeReport) -> bool:

@@ -410,19 +410,31 @@ class MapNetworkPolicy:
         self.feed = feed
         self.feed_sources = dict(feed_sources or {})
         self.needs = images_needed(feed.input)
-        self.crop = feed.crop
         self.crop_source = self.feed_sources.get("crop", crop_source)
         self.inputs = feed.input  # the images the Rig renders for it (a depth network gets no RGB render)
         self.module = _in_eval_mode(module)
-        self.centre_rgb = feed.rgb_centred
-        self.input_kind = feed.input
-        self.input_size = feed.size
         self.input_source = self.feed_sources.get("input", input_source)
         self.name = name
         self.top_k = top_k
         self.note = ""
         if threads is not None:
             torch.set_num_threads(threads)
+
+    @property
+    def input_kind(self) -> str:
+        return self.feed.input
+
+    @property
+    def input_size(self) -> int:
+        return self.feed.size
+
+    @property
+    def crop(self) -> str:
+        return self.feed.crop
+
+    @property
+    def centre_rgb(self) -> bool:
+        return self.feed.rgb_centred
 
     def windows(self, obs: Observation) -> list[Crop]:
         """The windows the network is fed for this observation; a native crop too large for the image names what

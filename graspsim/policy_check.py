@@ -272,6 +272,28 @@ def is_map_network(policy: object) -> bool:
     return adapter is not None and isinstance(policy, adapter.MapNetworkPolicy)
 
 
+_VERDICTS: dict[tuple[Any, ...], Any] = {}  # (weights, feed, camera) -> the probe bars' verdict, per process
+
+
+def _judged(policy: Any, config: AttemptConfig, spec: str) -> Any:
+    """graspsim.feed_check.judge, once per process for the same weights, feed and camera: a run, its resume and
+    a sweep's cells load the same network again, and its verdict is a pure function of these."""
+    import hashlib
+
+    from graspsim.feed_check import Verdict, judge
+
+    digest = hashlib.sha1()
+    for tensor in policy.module.state_dict().values():
+        digest.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+    key = (digest.hexdigest(), policy.feed, config.sensor.camera, config.sensor.mount)
+    if key not in _VERDICTS:
+        _VERDICTS[key] = judge(policy, config, spec)
+    verdict = _VERDICTS[key]
+    if verdict.refusal:  # the sentence names the policy as this caller typed it
+        return Verdict(refusal=verdict.refusal.replace(verdict.spec_text, f"--policy {spec!r}"), note=verdict.note)
+    return verdict
+
+
 def check_policy(policy: Any, config: AttemptConfig, spec: str) -> list[str]:
     """Raise PolicyError unless the policy takes a probe observation of the protocol's camera and returns
     what the contract says (for a map network, its forward's outputs too) within the per-attempt time limit.
@@ -289,9 +311,7 @@ def check_policy(policy: Any, config: AttemptConfig, spec: str) -> list[str]:
         # forward (which for a large network costs seconds on a CPU) is the contract's check, and the probe
         # bars are the feed's
         check_map_network(policy, obs, spec, limit_s)
-        from graspsim.feed_check import judge
-
-        verdict = judge(policy, config, spec)
+        verdict = _judged(policy, config, spec)
         if verdict.refusal:
             raise PolicyError(verdict.refusal)
         policy.note = verdict.note
