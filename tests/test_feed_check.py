@@ -104,14 +104,13 @@ def test_an_untrained_network_is_not_judged(config: AttemptConfig) -> None:
     assert check_policy(untrained, config, "ggcnn-untrained") == []
 
 
+@pytest.fixture(scope="module")
+def authors() -> Any:
+    return load_policy(PolicyRef("grconvnet", (("checkpoint", str(AUTHORS_FILE)), ("profile", "grconvnet-cornell"))))
+
+
 @needs_external
 class TestTheAuthorsCornellGRConvNet:
-    @pytest.fixture(scope="class")
-    def authors(self) -> Any:
-        return load_policy(
-            PolicyRef("grconvnet", (("checkpoint", str(AUTHORS_FILE)), ("profile", "grconvnet-cornell")))
-        )
-
     def test_declared_by_its_profile_it_passes_unflagged(self, authors: Any, config: AttemptConfig) -> None:
         assert check_policy(authors, config, "grconvnet") == []
 
