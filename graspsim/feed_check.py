@@ -136,7 +136,7 @@ def grasp_on(probe: ProbeBar, prediction: Any) -> ProbeGrasp:
     across = du * math.cos(closing) + dv * math.sin(closing)  # along the closing direction: the bar's width
     along = -du * math.sin(closing) + dv * math.cos(closing)
     half_w, half_l = 0.5 * probe.width_m * probe.px_per_m, 0.5 * probe.length_m * probe.px_per_m
-    on_bar = abs(across) <= half_w + ON_BAR_MARGIN_PX and abs(along) <= half_l
+    on_bar = bool(abs(across) <= half_w + ON_BAR_MARGIN_PX and abs(along) <= half_l)
     angle_deg = _wrap_deg(math.degrees(prediction.angle))
     ratio = float(prediction.width) / (probe.width_m * probe.px_per_m)
     return ProbeGrasp(on_bar, _wrap_deg(angle_deg - probe.closing_deg), angle_deg, probe.closing_deg, ratio)
@@ -159,7 +159,7 @@ class ProbeReport:
 
     @property
     def on_bar(self) -> int:
-        return sum(g.on_bar for g in self.grasps)
+        return int(sum(bool(g.on_bar) for g in self.grasps))
 
     def _on(self) -> list[ProbeGrasp]:
         return [g for g in self.grasps if g.on_bar]
