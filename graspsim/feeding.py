@@ -63,15 +63,16 @@ CHOICES: dict[str, tuple[str, ...]] = {
 MEANING: dict[str, str] = {
     "input": "the images fed: depth, rgb or rgbd",
     "size": "the input side S in pixels",
-    "channels": "rgbd channel order: rgb-first (graspsim) or depth-first (GR-ConvNet)",
-    "angle": "y-down (graspsim: towards image rows) or y-up (anticlockwise as displayed: Cornell code)",
-    "angle_of": "closing (the direction the jaws close along) or jaw-axis (across it)",
+    "channels": "the RGB-D channel order: graspsim's rgb-first, GR-ConvNet's depth-first",
+    "angle": "which way a positive angle turns: y-down towards the image's rows (graspsim), y-up anticlockwise"
+    " as displayed (the Cornell reference code)",
+    "angle_of": "what the angle measures: the jaws' closing direction, or their jaw-axis across it",
     "width_unit": "pixels of the network input per unit of the width map (150 in both reference codes)",
-    "depth": "z (along the optical axis) or range (Euclidean distance, as Cornell's depth images)",
-    "holes": "inpaint (Navier-Stokes, as both reference codes) or none",
-    "depth_norm": "mean-clip (minus the crop's mean, clipped to [-1, 1]) or none (metres)",
+    "depth": "z along the optical axis, or Euclidean range as Cornell's depth images hold it",
+    "holes": "missing readings inpainted (Navier-Stokes, as both reference codes) or left as none",
+    "depth_norm": "mean-clip: minus the crop's mean, clipped to [-1, 1]; none: metres",
     "rgb_centred": "RGB /255 then minus its mean (true) or left in [0, 1] (false)",
-    "crop": "table, native, object or tiles",
+    "crop": "the window the network sees",
     "scale": "millimetres per pixel at the desk in the training images (none: the camera's own pixels)",
 }
 

@@ -19,6 +19,7 @@ own input shape is checked against what is declared.
 from __future__ import annotations
 
 import contextlib
+import difflib
 import importlib
 import importlib.util
 import inspect
@@ -223,8 +224,11 @@ def _call_factory(
     except TypeError as exc:
         found = re.search(r"unexpected keyword argument '(\w+)'", str(exc))
         if found and found.group(1) in kwargs:
+            close = difflib.get_close_matches(found.group(1), [*FEED_KEYS, "checkpoint", "top_k"], n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
             raise PolicyError(
-                f"--policy {spec!r}: {_typed_as(found.group(1))} is not a parameter of its factory ({exc}){accepted}"
+                f"--policy {spec!r}: {_typed_as(found.group(1))} is not a parameter of its factory"
+                f" ({exc}){hint}{accepted}"
             ) from None
         raise PolicyError(f"--policy {spec!r}: the factory raised {type(exc).__name__}: {exc}{accepted}") from exc
     except Exception as exc:
