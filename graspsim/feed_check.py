@@ -252,33 +252,9 @@ def judge(policy: Any, config: AttemptConfig, spec: str) -> Verdict:
             report=declared,
             spec_text=named,
         )
-    errors = {turn: declared.angle_error(turn) for turn in ("declared", "reversed", "turned", "both")}
-    if errors["declared"] > REFUSE_ANGLE_DEG:
-        best_turn = min(errors, key=lambda k: errors[k])
-        if errors[best_turn] < REFUSE_ANGLE_DEG / 2:
-            fix = _angle_fix(feed, best_turn)
-            key = "angle_of" if best_turn == "turned" else "angle"
-            looks = {
-                "reversed": "the angle direction looks reversed",
-                "turned": "the angle looks to measure the jaws' axis, not their closing direction",
-                "both": "the angle looks reversed and turned by 90 deg",
-            }[best_turn]
-            return Verdict(
-                refusal=f"{where}: {_mirrored_text(declared)}: {looks} (declared angle={feed.angle}"
-                f" angle_of={feed.angle_of}; {key} from {sources.get(key, 'the default')}); set {fix}",
-                report=declared,
-                spec_text=named,
-            )
-    ratio = declared.width_ratio
-    low, high = SCALE_REFUSE_RATIOS
-    if math.isfinite(ratio) and not low <= ratio <= high:
-        return Verdict(
-            refusal=f"{where}: its grasps came back {ratio:.1f}x as wide as the bars: the network looks fed at"
-            f" another scale than it was trained at (crop {feed.crop} from {sources.get('crop', 'the default')},"
-            f" scale {feed.scale_mm}); set the crop or scale it was trained with (README: feeding a network)",
-            report=declared,
-            spec_text=named,
-        )
+    refusal = _angle_refusal(declared, feed, sources) or _scale_refusal(declared, feed, sources)
+    if refusal:
+        return Verdict(refusal=f"{where}: {refusal}", report=declared, spec_text=named)
     notes = [_crop_note(feed, sources, probes[0].obs)]
     for name, report in alternatives.items():
         if name.startswith("channels=") and _better(report, declared):
@@ -287,6 +263,39 @@ def judge(policy: Any, config: AttemptConfig, spec: str) -> Verdict:
                 f" ({report.describe()}, against {declared.describe()}): check the channel order"
             )
     return Verdict(note="; ".join(n for n in notes if n), report=declared)
+
+
+def _angle_refusal(declared: ProbeReport, feed: Any, sources: dict[str, str]) -> str:
+    """Why the angle looks mis-declared ("" if it does not): the declared reading misses the bars' closing
+    directions, and the mirrored, turned or mirrored-and-turned reading finds them."""
+    errors = {turn: declared.angle_error(turn) for turn in ("declared", "reversed", "turned", "both")}
+    best_turn = min(errors, key=lambda k: errors[k])
+    if errors["declared"] <= REFUSE_ANGLE_DEG or errors[best_turn] >= REFUSE_ANGLE_DEG / 2:
+        return ""
+    key = "angle_of" if best_turn == "turned" else "angle"
+    looks = {
+        "reversed": "the angle direction looks reversed",
+        "turned": "the angle looks to measure the jaws' axis, not their closing direction",
+        "both": "the angle looks reversed and turned by 90 deg",
+    }[best_turn]
+    return (
+        f"{_mirrored_text(declared)}: {looks} (declared angle={feed.angle} angle_of={feed.angle_of}; {key} from"
+        f" {sources.get(key, 'the default')}); set {_angle_fix(feed, best_turn)}"
+    )
+
+
+def _scale_refusal(declared: ProbeReport, feed: Any, sources: dict[str, str]) -> str:
+    """Why the scale looks wrong ("" if it does not): openings far outside what trained networks give."""
+    ratio = declared.width_ratio
+    low, high = SCALE_REFUSE_RATIOS
+    if not math.isfinite(ratio) or low <= ratio <= high:
+        return ""
+    return (
+        f"its grasps came back {ratio:.1f}x as wide as the bars: the network looks fed at another scale than it"
+        f" was trained at (crop {feed.crop} from {sources.get('crop', 'the default')}, scale {feed.scale_mm},"
+        f" width_unit {feed.width_unit:g}); set the crop, scale or width unit it was trained with (README: a network"
+        " trained elsewhere)"
+    )
 
 
 def _sees_bars(report: ProbeReport) -> bool:

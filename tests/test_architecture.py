@@ -28,6 +28,7 @@ POLICIES_DIR = REPO / "graspsim_policies"
 PUBLIC_MODULES = {
     "graspsim.checkpoint",
     "graspsim.errors",
+    "graspsim.feeding",
     "graspsim.map_adapter",
     "graspsim.published",
     "graspsim.registry",
