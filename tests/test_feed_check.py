@@ -15,7 +15,7 @@ import pytest
 
 from graspsim.config import AttemptConfig
 from graspsim.errors import PolicyError
-from graspsim.feed_check import bar_probes, judge, measure
+from graspsim.feed_check import bar_probes, judge
 from graspsim.policy import PolicyRef, load_policy
 from graspsim.policy_check import check_policy
 from graspsim.registry import policy_entry
@@ -61,8 +61,8 @@ def test_the_probe_bars_lie_where_they_are_said_to(config: AttemptConfig) -> Non
 def test_graspsim_s_own_networks_pass_unflagged(name: str, config: AttemptConfig, request: Any) -> None:
     policy = request.getfixturevalue(name)
     assert check_policy(policy, config, name) == []
-    report = measure(policy, bar_probes(config))
-    assert report.on_bar == 8 and report.angle_error() < 10
+    verdict = judge(policy, config, name)  # what check_policy found, with its measurements
+    assert verdict.report is not None and verdict.report.on_bar == 8 and verdict.report.angle_error() < 10
 
 
 @pytest.mark.parametrize("name", ["ggcnn", "grconvnet"])
