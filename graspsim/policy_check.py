@@ -275,7 +275,7 @@ def is_map_network(policy: object) -> bool:
 _VERDICTS: dict[tuple[Any, ...], Any] = {}  # (weights, feed, camera) -> the probe bars' verdict, per process
 
 
-def _judged(policy: Any, config: AttemptConfig, spec: str) -> Any:
+def probe_verdict(policy: Any, config: AttemptConfig, spec: str) -> Any:
     """graspsim.feed_check.judge, once per process for the same weights, feed and camera: a run, its resume and
     a sweep's cells load the same network again, and its verdict is a pure function of these."""
     import hashlib
@@ -290,7 +290,8 @@ def _judged(policy: Any, config: AttemptConfig, spec: str) -> Any:
         _VERDICTS[key] = judge(policy, config, spec)
     verdict = _VERDICTS[key]
     if verdict.refusal:  # the sentence names the policy as this caller typed it
-        return Verdict(refusal=verdict.refusal.replace(verdict.spec_text, f"--policy {spec!r}"), note=verdict.note)
+        renamed = verdict.refusal.replace(verdict.spec_text, f"--policy {spec!r}")
+        return Verdict(refusal=renamed, note=verdict.note, report=verdict.report)
     return verdict
 
 
@@ -311,7 +312,7 @@ def check_policy(policy: Any, config: AttemptConfig, spec: str) -> list[str]:
         # forward (which for a large network costs seconds on a CPU) is the contract's check, and the probe
         # bars are the feed's
         check_map_network(policy, obs, spec, limit_s)
-        verdict = _judged(policy, config, spec)
+        verdict = probe_verdict(policy, config, spec)
         if verdict.refusal:
             raise PolicyError(verdict.refusal)
         policy.note = verdict.note
@@ -335,5 +336,6 @@ __all__ = [
     "check_map_network",
     "check_policy",
     "check_predictions",
+    "probe_verdict",
     "probe_observation",
 ]

@@ -17,7 +17,7 @@ from graspsim.config import AttemptConfig
 from graspsim.errors import PolicyError
 from graspsim.feed_check import bar_probes, judge
 from graspsim.policy import PolicyRef, load_policy
-from graspsim.policy_check import check_policy
+from graspsim.policy_check import check_policy, probe_verdict
 from graspsim.registry import policy_entry
 
 EXTERNAL = Path(__file__).resolve().parents[2] / "shared" / "external" / "grconvnet-cornell-rgbd-ch16"
@@ -61,7 +61,7 @@ def test_the_probe_bars_lie_where_they_are_said_to(config: AttemptConfig) -> Non
 def test_graspsim_s_own_networks_pass_unflagged(name: str, config: AttemptConfig, request: Any) -> None:
     policy = request.getfixturevalue(name)
     assert check_policy(policy, config, name) == []
-    verdict = judge(policy, config, name)  # what check_policy found, with its measurements
+    verdict = probe_verdict(policy, config, name)  # what check_policy found (cached), with its measurements
     assert verdict.report is not None and verdict.report.on_bar == 8 and verdict.report.angle_error() < 10
 
 
