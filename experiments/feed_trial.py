@@ -38,6 +38,14 @@ ROUTES: list[tuple[str, str, list[str] | None]] = [
     ("table-crop", "table crop", ["profile=grconvnet-cornell", "crop=table"]),
     ("graspsim-own", "graspsim's own GR-ConvNet (its shipped checkpoint)", None),
 ]
+# a route the load check refuses is measured through a wrapper that feeds the arm what the declaration would
+# (experiments/feed_trial_policies.py), so its cost is known too
+WRAPPED = {
+    "angle-reversed": (
+        f"{Path(__file__).with_name('feed_trial_policies.py')}:reversed_angle",
+        ["profile=grconvnet-cornell"],
+    )
+}
 REFERENCE = "documented"
 # the categories every outcome table shows, whether or not a cell has any; others appear where some cell has them
 CATEGORIES = ["success", "collision", "slipped", "missed"]
@@ -62,7 +70,7 @@ def finished(out: Path) -> int:
     return sum(len(path.read_bytes().splitlines()) for path in out.glob("*/light-*/attempts.jsonl"))
 
 
-def sweep(name: str, route: list[str] | None, args: argparse.Namespace) -> dict[str, Any]:
+def sweep(name: str, route: list[str] | None, args: argparse.Namespace, policy: str = "grconvnet") -> dict[str, Any]:
     """The route's sweep into OUT/NAME (resumed if already there): its sweep_summary.json, the load check's notes
     and when its attempts ran, or the one sentence a refusal before any attempt printed (exit 2: graspsim's load
     check refuses a feed it finds wrong on its probe bars, and that refusal is the route's result).
@@ -70,7 +78,7 @@ def sweep(name: str, route: list[str] | None, args: argparse.Namespace) -> dict[
     OUT/NAME/trial.json keeps the commit and the wall time of the invocation that ran the attempts: a resumed
     sweep rewrites its cells' summaries (wall_s then counts the resume), and others commit while a trial runs."""
     out = Path(args.out) / name
-    command = ["sweep", "--policy", "grconvnet", *policy_args(route, args.checkpoint), *SCENE]
+    command = ["sweep", "--policy", policy, *policy_args(route, args.checkpoint), *SCENE]
     command += ["--lights", ",".join(LIGHTS), "--attempts", str(args.attempts), "--workers", str(args.workers)]
     before, commit, started = finished(out), _commit(), time.monotonic()
     done = graspsim(*command, "--out", str(out), "--quiet")
@@ -141,6 +149,8 @@ def markdown(found: dict[str, Any]) -> str:
         shown = " ".join(f"`{arg}`" for arg in route["args"] if not arg.startswith("checkpoint=")) or "none"
         if "cells" in route:
             cells = " | ".join(interval(route["cells"][light]) for light in LIGHTS)
+            if "wrapped" in route:
+                shown += f" (refused at load; measured as `{route['wrapped']}`)"
         else:
             cells = " | ".join("refused at load" for _ in LIGHTS)
         lines.append(f"| {route['label']} | {shown} | {cells} |")
@@ -218,7 +228,11 @@ def main() -> None:
         if "refused" in found:
             routes[name]["refused"] = found["refused"]
             print(name, "refused:", found["refused"], flush=True)
-            continue
+            if name not in WRAPPED:
+                continue
+            policy, wrapped_args = WRAPPED[name]
+            found = sweep(name, wrapped_args, args, policy)
+            routes[name]["wrapped"] = f"{Path(policy).name} {' '.join(wrapped_args)}"
         summary = found["summary"]
         (results / f"sweep_summary-{name}.json").write_text(json.dumps(summary, indent=1) + "\n")
         cells = {light: cell(summary, light) for light in LIGHTS}

@@ -157,9 +157,14 @@ class Profile:
     sources: Mapping[str, str] = field(default_factory=dict)
 
 
-# Where the reference code states a value, the source names the file and function; the training scale is not
-# stated anywhere in either code (Cornell's Kinect height varies), so it is measured on the authors' network
-# (experiments/feed_scale.py): the scale at which its predicted widths best match probe bars of known width.
+# Where the reference code states a value, the source names the file and function.  Neither code states the
+# training images' scale: a 300 px Cornell crop holds about 0.3 m of table, so Cornell's Kinect pixels are about
+# 1.0 mm of table, and training zoomed them by 0.5-1.0.  Measured on the authors' network
+# (experiments/results/feed-scale): on household30 it scores within noise of its best from 0.8 to 2.0 mm per
+# network pixel (69-74 % in 100 attempts each) and falls below 0.8 (56 % at 0.7); its openings on the probe bars
+# never fall to the bars' widths at a scale where the bars still fit the window (Cornell's rectangles are drawn
+# wider than the objects), so widths cannot pick it.  1.0, Cornell's own pixels, lies in the plateau.
+CORNELL_SCALE_MM = 1.0
 
 PROFILES: dict[str, Profile] = {
     p.name: p
@@ -184,7 +189,7 @@ PROFILES: dict[str, Profile] = {
                 depth_norm="mean-clip",
                 rgb_centred=True,
                 crop="object",
-                scale_mm=None,
+                scale_mm=CORNELL_SCALE_MM,
             ),
             "GR-ConvNet as its authors trained it on Cornell (Kumra, Joshi, Sahin, IROS 2020; skumra/robotic-grasping)",
             {
@@ -199,8 +204,8 @@ PROFILES: dict[str, Profile] = {
                 "depth_norm": "utils/dataset_processing/image.py DepthImage.normalise: clip(img - mean, -1, 1)",
                 "rgb_centred": "utils/dataset_processing/image.py Image.normalise: img / 255 - mean",
                 "crop": "utils/data/cornell_data.py CornellDataset._get_crop_attrs: centred on the grasps' centre",
-                "scale": "not stated: the Kinect's own pixels, zoomed 0.5-1.0 (grasp_data.py random_zoom, image.py"
-                " Image.zoom); measured on the authors' network (experiments/feed_scale.py)",
+                "scale": "not stated: Cornell's Kinect pixels (about 1.0 mm of table), zoomed 0.5-1.0 in training"
+                " (grasp_data.py random_zoom); measured on the authors' network (experiments/feed_scale.py)",
             },
         ),
         Profile(
@@ -217,7 +222,7 @@ PROFILES: dict[str, Profile] = {
                 depth_norm="mean-clip",
                 rgb_centred=True,
                 crop="object",
-                scale_mm=None,
+                scale_mm=CORNELL_SCALE_MM,
             ),
             "GG-CNN as its authors trained it on Cornell (Morrison, Corke, Leitner, RSS 2018; dougsm/ggcnn)",
             {
@@ -232,8 +237,8 @@ PROFILES: dict[str, Profile] = {
                 "depth_norm": "utils/dataset_processing/image.py DepthImage.normalise: clip(img - mean, -1, 1)",
                 "rgb_centred": "depth only: not used",
                 "crop": "utils/data/cornell_data.py CornellDataset._get_crop_attrs: centred on the grasps' centre",
-                "scale": "not stated: the Kinect's own pixels, zoomed 0.5-1.0 (random_zoom); Cornell's scale as"
-                " measured on GR-ConvNet, trained on the same images (experiments/feed_scale.py)",
+                "scale": "not stated: Cornell's Kinect pixels (about 1.0 mm of table), zoomed 0.5-1.0 in training;"
+                " as measured on GR-ConvNet, trained on the same images (experiments/feed_scale.py)",
             },
         ),
     )
