@@ -84,7 +84,12 @@ def plot(rows: list[dict[str, float]], physical: dict[float, dict[str, float]], 
     fig, ax = plt.subplots(figsize=(7.5, 4.2))
     ax.plot(scales, [r["width_ratio"] for r in rows], "o-", label="predicted opening / bar width (probe bars)")
     ax.axhline(1.0, color="grey", lw=0.8, ls=":")
+    from graspsim.feeding import CORNELL_SCALE_MM
+
     ax.axvline(1000 * 0.70 / 504, color="grey", lw=0.8, ls="--", label="femto_w's own pixels (1.39 mm)")
+    ax.axvline(
+        CORNELL_SCALE_MM, color="tab:red", lw=0.8, ls="--", label=f"the profile's scale ({CORNELL_SCALE_MM:g} mm)"
+    )
     ax.set_xlabel("scale fed: mm of desk per network pixel")
     ax.set_ylabel("opening / bar width")
     if physical:
@@ -108,7 +113,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--attempts", type=int, default=0, help="household30 attempts per scale (0: probes only)")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--replot", action="store_true", help="redraw curve.png from scale.json, running nothing")
     args = parser.parse_args()
+    if args.replot:
+        found = json.loads((OUT / "scale.json").read_text())
+        plot(found["probes"], {float(k): v for k, v in found["physical"].items()}, OUT / "curve.png")
+        return
     if not EXTERNAL.is_file():
         sys.exit(f"the authors' network is not at {EXTERNAL}")
     OUT.mkdir(parents=True, exist_ok=True)
