@@ -27,13 +27,14 @@ from graspsim.report.summary import summarise
 ProgressFn = Callable[[dict[str, Any]], None]
 
 
-def validate_request(request: RunRequest, loaded: Callable[[], None] | None = None) -> list[str]:
+def validate_request(request: RunRequest, loaded: Callable[[], None] | None = None) -> dict[str, Any]:
     """Fail before any file exists: a policy that cannot load, or that does not keep its contract on a probe
     observation of the protocol's camera (graspsim.policy_check), and a scene its object set cannot hold.  The
     policy built here is only checked and dropped: the attempts load their own.  `loaded` is called once the
     policy has loaded, before the probe's second of rendering (run_protocol starts a pool's workers there, so a
-    mistyped policy fails before any worker exists).  Returns the check's notes for the run's header (each
-    also printed on stderr as it is found, before any attempt)."""
+    mistyped policy fails before any worker exists).  Returns what the summary and the run's header carry of the
+    check: `policy_check`, its notes (each also printed on stderr as it is found, before any attempt), and for a
+    map network `feed`, every convention it is fed with and where each came from (graspsim.feeding)."""
     from graspsim.policy_check import check_policy
 
     policy = load_policy(request.policy)
@@ -45,7 +46,14 @@ def validate_request(request: RunRequest, loaded: Callable[[], None] | None = No
     validate_scene = getattr(config_module, "validate_scene", None)  # graspsim.config's check, where present
     if validate_scene is not None:
         validate_scene(request.config)
-    return notes
+    found: dict[str, Any] = {"policy_check": notes} if notes else {}
+    feed = getattr(policy, "feed", None)
+    if feed is not None and hasattr(feed, "declared"):
+        sources = dict(getattr(policy, "feed_sources", {}))
+        profiles = sorted({s.split(" ")[1] for s in sources.values() if s.startswith("profile ")})
+        line = f"profile {profiles[0]}: {feed.summary()}" if profiles else feed.summary()
+        found["feed"] = {"summary": line, "values": feed.declared(), "from": sources}
+    return found
 
 
 def run_protocol(
@@ -70,10 +78,10 @@ def run_protocol(
     backend = backend or default_backend(min(workers, request.attempts))  # never a worker with no attempt
     start, stop_unused = getattr(backend, "start", None), getattr(backend, "stop_unused", None)
     try:  # a pool's workers start up while this process probes the policy
-        notes = validate_request(request, (lambda: start(request)) if start is not None else None)
+        checked = validate_request(request, (lambda: start(request)) if start is not None else None)
         run_dir = RunDirectory(out_dir)
         with run_dir.held():  # before run.json is read, until the summary is written: one process per directory
-            summary = _run_held(request, run_dir, backend, on_record, on_start, notes)
+            summary = _run_held(request, run_dir, backend, on_record, on_start, checked)
     finally:
         if stop_unused is not None:  # workers start() spawned that map() never took (a refused request, no work)
             stop_unused()
@@ -86,7 +94,7 @@ def _run_held(
     backend: Backend,
     on_record: ProgressFn | None,
     on_start: Callable[[], None] | None,
-    notes: list[str] | None = None,
+    checked: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     identity = request.identity_json()
     run_dir.claim(identity)
@@ -110,8 +118,7 @@ def _run_held(
                 on_record(rec)
     records = [done[i] for i in sorted(done)]
     summary = summarise(records, run_dir.read_run_file(), wall_s=time.perf_counter() - started)
-    if notes:
-        summary["policy_check"] = list(notes)  # what the load check found short of a refusal: the header says it
+    summary.update(checked or {})  # how a map network was fed, and what the load check noted: the header says both
     run_dir.write_summary(summary)
     return summary
 

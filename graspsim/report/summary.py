@@ -176,6 +176,8 @@ def _header(summary: dict[str, Any]) -> list[str]:
 def format_table(summary: dict[str, Any]) -> str:
     """The result table `graspsim run` prints; the most frequent error messages close it."""
     lines = _header(summary)
+    if summary.get("feed"):
+        lines.append(f"fed: {summary['feed']['summary']}")
     lines += [f"policy check: {note}" for note in summary.get("policy_check") or ()]
     rate = summary["success_rate"]
     lo, hi = summary["ci95"]
