@@ -158,13 +158,13 @@ class Profile:
 
 
 # Where the reference code states a value, the source names the file and function.  Neither code states the
-# training images' scale: a 300 px Cornell crop holds about 0.3 m of table, so Cornell's Kinect pixels are about
-# 1.0 mm of table, and training zoomed them by 0.5-1.0.  Measured on the authors' network
-# (experiments/results/feed-scale): on household30 it scores within noise of its best from 0.8 to 2.0 mm per
-# network pixel (69-74 % in 100 attempts each) and falls below 0.8 (56 % at 0.7); its openings on the probe bars
-# never fall to the bars' widths at a scale where the bars still fit the window (Cornell's rectangles are drawn
-# wider than the objects), so widths cannot pick it.  1.0, Cornell's own pixels, lies in the plateau.
-CORNELL_SCALE_MM = 1.0
+# training images' scale (a 300 px Cornell crop holds about 0.3 m of table: about 1.0 mm per pixel, zoomed by
+# 0.5-1.0 in training), and the probe bars' openings cannot pick it (Cornell's rectangles are drawn wider than the
+# objects, so the opening never falls to an object's width at a usable scale).  It is measured on the authors'
+# network (experiments/results/feed-scale): household30 at normal light is flat from 0.8 to 2.0 mm per network
+# pixel and falls below; at normal, B and D together, on seed 1 (scenes other than the published seed 0's), 1.4 mm
+# scored 397 of 600, 1.0 mm 372 and 2.0 mm 373, 1.4 best or level at every light.
+CORNELL_SCALE_MM = 1.4
 
 PROFILES: dict[str, Profile] = {
     p.name: p
@@ -204,8 +204,8 @@ PROFILES: dict[str, Profile] = {
                 "depth_norm": "utils/dataset_processing/image.py DepthImage.normalise: clip(img - mean, -1, 1)",
                 "rgb_centred": "utils/dataset_processing/image.py Image.normalise: img / 255 - mean",
                 "crop": "utils/data/cornell_data.py CornellDataset._get_crop_attrs: centred on the grasps' centre",
-                "scale": "not stated: Cornell's Kinect pixels (about 1.0 mm of table), zoomed 0.5-1.0 in training"
-                " (grasp_data.py random_zoom); measured on the authors' network (experiments/feed_scale.py)",
+                "scale": "not stated (Cornell's pixels are about 1.0 mm of table, zoomed 0.5-1.0 by grasp_data.py"
+                " random_zoom): measured on the authors' network, experiments/results/feed-scale",
             },
         ),
         Profile(
@@ -237,8 +237,8 @@ PROFILES: dict[str, Profile] = {
                 "depth_norm": "utils/dataset_processing/image.py DepthImage.normalise: clip(img - mean, -1, 1)",
                 "rgb_centred": "depth only: not used",
                 "crop": "utils/data/cornell_data.py CornellDataset._get_crop_attrs: centred on the grasps' centre",
-                "scale": "not stated: Cornell's Kinect pixels (about 1.0 mm of table), zoomed 0.5-1.0 in training;"
-                " as measured on GR-ConvNet, trained on the same images (experiments/feed_scale.py)",
+                "scale": "not stated: as measured on GR-ConvNet, trained on the same images"
+                " (experiments/results/feed-scale)",
             },
         ),
     )
