@@ -168,20 +168,22 @@ def markdown(found: dict[str, Any]) -> str:
             lines.append(f"> {note.replace(found['checkpoint'], 'CHECKPOINT')}")
     lines += [
         "",
-        "## Paired at normal light, against the documented route",
+        "## Paired against the documented route, attempt by attempt, at each light",
         "",
-        "| route (B) | A successes | B successes | discordant: only A / only B | B - A, points (95 % CI) | "
+        "| route (B) | light | A successes | B successes | discordant: only A / only B | B - A, points (95 % CI) | "
         "exact McNemar p |",
-        "| --- | --- | --- | --- | --- | --- |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
     ]
-    for name, paired in found["comparisons"].items():
-        table, difference = paired["table"], paired["difference"]
-        low, high = (100 * x for x in difference["ci95"])
-        lines.append(
-            f"| {routes[name]['label']} | {paired['a']['successes']} | {paired['b']['successes']} | "
-            f"{table['only_a'] + table['only_b']}: {table['only_a']} / {table['only_b']} | "
-            f"{100 * difference['b_minus_a']:+.1f} ({low:+.1f} to {high:+.1f}) | {paired['mcnemar']['p_value']:.3g} |"
-        )
+    for name, by_light in found["comparisons"].items():
+        for light, paired in by_light.items():
+            table, difference = paired["table"], paired["difference"]
+            low, high = (100 * x for x in difference["ci95"])
+            lines.append(
+                f"| {routes[name]['label']} | {light} | {paired['a']['successes']} | {paired['b']['successes']} | "
+                f"{table['only_a'] + table['only_b']}: {table['only_a']} / {table['only_b']} | "
+                f"{100 * difference['b_minus_a']:+.1f} ({low:+.1f} to {high:+.1f}) |"
+                f" {paired['mcnemar']['p_value']:.3g} |"
+            )
     measured = [route for route in routes.values() if "cells" in route]
     seen = {category for route in measured for row in route["cells"].values() for category in row["outcomes"]}
     columns = CATEGORIES + sorted(seen - set(CATEGORIES))
@@ -238,14 +240,17 @@ def main() -> None:
         cells = {light: cell(summary, light) for light in LIGHTS}
         routes[name] |= {"ran": found["ran"], "notes": found["notes"], "cells": cells}
         print(name, {light: interval(row) for light, row in cells.items()}, found["ran"], flush=True)
-    comparisons = {}
+    comparisons: dict[str, dict[str, Any]] = {}
     for name, route in routes.items():
         if name == REFERENCE or "cells" not in route:
             continue
-        reference = out / REFERENCE / routes[REFERENCE]["cells"]["normal"]["folder"]
-        paired, text = compare(reference, out / name / route["cells"]["normal"]["folder"], out)
-        comparisons[name] = paired
-        (results / f"compare-{name}.txt").write_text(text)
+        texts = []
+        for light in LIGHTS:
+            reference = out / REFERENCE / routes[REFERENCE]["cells"][light]["folder"]
+            paired, text = compare(reference, out / name / route["cells"][light]["folder"], out)
+            comparisons.setdefault(name, {})[light] = paired
+            texts.append(f"# light {light}\n{text}")
+        (results / f"compare-{name}.txt").write_text("\n".join(texts))
     first = out / REFERENCE / routes[REFERENCE]["cells"]["normal"]["folder"] / "summary.json"
     cpu = json.loads(first.read_text()).get("machine", {}).get("cpu", {}).get("model") or platform.machine()
     found = {
