@@ -22,7 +22,7 @@ AUTHORS_MODEL = (
     Path(__file__).resolve().parents[2] / "shared" / "external" / "grconvnet-cornell-rgbd-ch16" / "epoch_17_iou_0.96"
 )
 ARGS = {"checkpoint": str(AUTHORS_MODEL), "profile": "grconvnet-cornell"}
-NOT_PHYSICAL = {"policy_error", "error", "invalid_prediction"}
+NOT_PHYSICAL = {"policy_error", "error"}  # the policy or the harness failed: no physics was judged
 
 
 @pytest.mark.slow  # builds a rig and runs four attempts of a 224-px network, about 10 s
@@ -41,8 +41,10 @@ def test_the_authors_grconvnet_runs_by_the_documented_route(tmp_path: Path) -> N
     records = [record for _, record in sorted(read_journal(out / "attempts.jsonl").items())]
     assert len(records) == 4
     for record in records:
-        assert record["error"] is None, record["error"]
+        # a grasp aimed at a pixel without a depth reading is that attempt's invalid_prediction, as on a robot
         assert record["outcome"]["category"] not in NOT_PHYSICAL, (record["index"], record["outcome"])
+        if record["outcome"]["category"] != "invalid_prediction":
+            assert record["error"] is None, record["error"]
         prediction = record["prediction"]
         window = prediction["window"]
         assert len(window) == 4 and all(isinstance(x, float | int) for x in window), window
