@@ -27,6 +27,9 @@ from graspsim.report.summary import summarise
 ProgressFn = Callable[[dict[str, Any]], None]
 
 
+_SAID: set[str] = set()  # the load notes this process has printed
+
+
 def validate_request(request: RunRequest, loaded: Callable[[], None] | None = None) -> dict[str, Any]:
     """Fail before any file exists: a policy that cannot load, or that does not keep its contract on a probe
     observation of the protocol's camera (graspsim.policy_check), and a scene its object set cannot hold.  The
@@ -42,7 +45,10 @@ def validate_request(request: RunRequest, loaded: Callable[[], None] | None = No
         loaded()
     notes = check_policy(policy, request.config, request.policy.spec)
     for note in notes:
-        print(f"graspsim: note: {note}", file=sys.stderr, flush=True)
+        said = f"graspsim: note: {request.policy.spec}: {note}"
+        if said not in _SAID:  # a sweep's cells run the same policy: one line per note, not one per cell
+            _SAID.add(said)
+            print(said, file=sys.stderr, flush=True)
     validate_scene = getattr(config_module, "validate_scene", None)  # graspsim.config's check, where present
     if validate_scene is not None:
         validate_scene(request.config)

@@ -17,7 +17,6 @@ directory is refused, naming what differs; more attempts grow every cell, fewer 
 from __future__ import annotations
 
 import json
-import sys
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -159,9 +158,8 @@ def check_sweep(request: SweepRequest) -> list[Cell]:
             raise SpecError("command line", "--policy", cell.policy.spec, reason)
         request.cell_config(cell)
     validate_scene(request.cell_config(cells[0]))
-    for policy in request.policies:
-        for note in check_policy(load_policy(policy), request.cell_config(cells[0]), policy.spec):
-            print(f"graspsim: note: {policy.spec}: {note}", file=sys.stderr, flush=True)
+    for policy in request.policies:  # its notes are printed by the first cell's run (runner.validate_request)
+        check_policy(load_policy(policy), request.cell_config(cells[0]), policy.spec)
     return cells
 
 
