@@ -128,3 +128,18 @@ def test_the_video_panel_outlines_the_window_within_its_square(tmp_path):
 def test_the_gallery_note_names_the_outline():
     item = GalleryItem("ggcnn A", "runs/a", 3, "box", "missed", "closed on nothing", Path("a.png"), "missed", True, "")
     assert "outlined in cyan (network window)" in gallery_note([item], 3, 3)
+
+
+def test_the_video_panel_grows_to_hold_a_window_past_the_work_area() -> None:
+    from graspsim.protocol.video_capture import _panel_square
+    from graspsim.sensors.observation import Light, Observation
+
+    K = np.array([[504.0, 0.0, 319.5], [0.0, 504.0, 287.5], [0.0, 0.0, 1.0]])
+    depth = np.full((576, 640), 0.7, dtype=np.float32)
+    meta = {"workspace_px": [103.0, 107.0, 536.0, 468.0]}
+    obs = Observation(rgb=None, depth=depth, K=K, T_world_cam=np.eye(4), light=Light("normal", 1.0), meta=meta)
+    plain = _panel_square(obs, 240, None)
+    u0, v0, side = _panel_square(obs, 240, {"window": [450.0, 300.0, 630.0, 480.0]})
+    assert plain is not None and side > plain[2]
+    assert u0 <= 450 and u0 + side >= 630 and v0 <= 300 and v0 + side >= 480  # the whole window is in the panel
+    assert u0 >= 0 and u0 + side <= 640 and v0 >= 0 and v0 + side <= 576

@@ -9,6 +9,7 @@ composes and encodes the frames.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -147,9 +148,27 @@ class _Tap:
             return raw
         finally:
             seen, label = (obs.rgb, "policy's input") if obs.rgb is not None else (self.policy_view, "policy camera")
-            crop = table_crop(obs, self.video.side_h)  # the work area's square, as graspsim's networks see it
-            square = (crop.u0, crop.v0, crop.side) if crop.fits(obs.width, obs.height) else None  # else the middle
-            self.video.set_policy_view(seen, shown, square, label)
+            self.video.set_policy_view(seen, shown, _panel_square(obs, self.video.side_h, shown), label)
+
+
+def _panel_square(obs: Any, size: int, shown: dict[str, Any] | None) -> tuple[int, int, int] | None:
+    """(u0, v0, side) of the policy panel: the work area's square, as graspsim's networks see it, grown to hold the
+    window a network saw where the prediction carries one, so its outline is never cut; None (the middle of the
+    frame) where that square does not fit the image."""
+    crop = table_crop(obs, size)
+    if not crop.fits(obs.width, obs.height):
+        return None
+    u0, v0, u1, v1 = crop.u0, crop.v0, crop.u0 + crop.side, crop.v0 + crop.side
+    window = (shown or {}).get("window")
+    if window is not None and len(window) == 4:
+        u0, v0 = min(u0, int(window[0])), min(v0, int(window[1]))
+        u1, v1 = max(u1, int(math.ceil(window[2]))), max(v1, int(math.ceil(window[3])))
+    side = max(u1 - u0, v1 - v0)
+    if side > min(obs.width, obs.height):
+        return None
+    u0 = min(max(0, u0 - (side - (u1 - u0)) // 2), obs.width - side)
+    v0 = min(max(0, v0 - (side - (v1 - v0)) // 2), obs.height - side)
+    return u0, v0, side
 
 
 def _drawable(raw: Any) -> dict[str, Any] | None:
