@@ -165,6 +165,18 @@ class Profile:
 # pixel and falls below; at normal, B and D together, on seed 1 (scenes other than the published seed 0's), 1.4 mm
 # scored 397 of 600, 1.0 mm 372 and 2.0 mm 373, 1.4 best or level at every light.
 CORNELL_SCALE_MM = 1.4
+# what both reference Cornell pipelines share (GR-ConvNet's code grew from GG-CNN's): each profile adds its input
+CORNELL_FEED = Feed(
+    angle="y-up",
+    angle_of="closing",
+    width_unit=150.0,
+    depth="range",
+    holes="inpaint",
+    depth_norm="mean-clip",
+    rgb_centred=True,
+    crop="object",
+    scale_mm=CORNELL_SCALE_MM,
+)
 
 PROFILES: dict[str, Profile] = {
     p.name: p
@@ -177,20 +189,7 @@ PROFILES: dict[str, Profile] = {
         ),
         Profile(
             "grconvnet-cornell",
-            Feed(
-                input="rgbd",
-                size=224,
-                channels="depth-first",
-                angle="y-up",
-                angle_of="closing",
-                width_unit=150.0,
-                depth="range",
-                holes="inpaint",
-                depth_norm="mean-clip",
-                rgb_centred=True,
-                crop="object",
-                scale_mm=CORNELL_SCALE_MM,
-            ),
+            replace(CORNELL_FEED, input="rgbd", size=224, channels="depth-first"),
             "GR-ConvNet as its authors trained it on Cornell (Kumra, Joshi, Sahin, IROS 2020; skumra/robotic-grasping)",
             {
                 "input": "inference/models/grconvnet3.py GenerativeResnet(input_channels=4) for RGB-D",
@@ -210,20 +209,7 @@ PROFILES: dict[str, Profile] = {
         ),
         Profile(
             "ggcnn-cornell",
-            Feed(
-                input="depth",
-                size=300,
-                channels="rgb-first",
-                angle="y-up",
-                angle_of="closing",
-                width_unit=150.0,
-                depth="range",
-                holes="inpaint",
-                depth_norm="mean-clip",
-                rgb_centred=True,
-                crop="object",
-                scale_mm=CORNELL_SCALE_MM,
-            ),
+            replace(CORNELL_FEED, input="depth", size=300),
             "GG-CNN as its authors trained it on Cornell (Morrison, Corke, Leitner, RSS 2018; dougsm/ggcnn)",
             {
                 "input": "models/ggcnn.py GGCNN(input_channels=1): depth only",
