@@ -27,6 +27,7 @@ from graspsim.errors import PolicyError
 from graspsim.feeding import CROP_MODES, INPUT_KINDS, Feed
 from graspsim.grasp import WIDTH_UNIT_PX, GraspPrediction, MapGrasp, decode_maps, filter_maps, find_peaks
 from graspsim.sensors.observation import Observation
+from graspsim.toolkit import workspace_box
 from graspsim.world import square_side_px
 
 __all__ = [
@@ -154,10 +155,8 @@ class Desk:
 
 def _work_box(obs: Observation) -> tuple[int, int, int, int]:
     """The work area's pixel box (u0, v0, u1, v1), exclusive ends; the whole image without workspace_px."""
-    if "workspace_px" not in obs.meta:
-        return 0, 0, obs.width, obs.height
-    u_min, v_min, u_max, v_max = obs.meta["workspace_px"]
-    return int(max(0, u_min)), int(max(0, v_min)), int(min(obs.width, u_max + 1)), int(min(obs.height, v_max + 1))
+    u_min, v_min, u_max, v_max = workspace_box(obs)  # clipped to the image, inclusive
+    return int(u_min), int(v_min), int(u_max) + 1, int(v_max) + 1
 
 
 def desk_plane(obs: Observation) -> Desk | None:
