@@ -28,6 +28,19 @@ from typing import Any
 
 REPO = Path(__file__).resolve().parents[1]
 CHECKPOINT = REPO.parent / "shared" / "external" / "grconvnet-cornell-rgbd-ch16" / "epoch_17_iou_0.96"
+
+
+def portable(text: str, checkpoint: Path) -> str:
+    """Text written to the results with this machine's paths made relative to the repository, as a reader's
+    checkout has them (the checkpoint as ../shared/..., the repository's own files from its root)."""
+    from graspsim.policy import slug
+
+    relative = os.path.relpath(checkpoint.resolve(), REPO)
+    for path in {str(checkpoint), str(checkpoint.resolve())}:
+        text = text.replace(path, relative).replace(slug(path), slug(relative))  # run folders name it as a slug
+    return text.replace(f"{REPO}/", "")
+
+
 LIGHTS = ("normal", "B", "D")
 SCENE = ["--objects", "household30", "--seed", "0"]
 # (name, what it is, the policy args beyond the checkpoint; None: graspsim's own checkpoint, no args at all)
@@ -236,7 +249,9 @@ def main() -> None:
             found = sweep(name, wrapped_args, args, policy)
             routes[name]["wrapped"] = f"{Path(policy).name} {' '.join(wrapped_args)}"
         summary = found["summary"]
-        (results / f"sweep_summary-{name}.json").write_text(json.dumps(summary, indent=1) + "\n")
+        (results / f"sweep_summary-{name}.json").write_text(
+            portable(json.dumps(summary, indent=1) + "\n", args.checkpoint)
+        )
         cells = {light: cell(summary, light) for light in LIGHTS}
         routes[name] |= {"ran": found["ran"], "notes": found["notes"], "cells": cells}
         print(name, {light: interval(row) for light, row in cells.items()}, found["ran"], flush=True)
@@ -250,7 +265,7 @@ def main() -> None:
             paired, text = compare(reference, out / name / route["cells"][light]["folder"], out)
             comparisons.setdefault(name, {})[light] = paired
             texts.append(f"# light {light}\n{text}")
-        (results / f"compare-{name}.txt").write_text("\n".join(texts))
+        (results / f"compare-{name}.txt").write_text(portable("\n".join(texts), args.checkpoint))
     first = out / REFERENCE / routes[REFERENCE]["cells"]["normal"]["folder"] / "summary.json"
     cpu = json.loads(first.read_text()).get("machine", {}).get("cpu", {}).get("model") or platform.machine()
     found = {
@@ -265,8 +280,8 @@ def main() -> None:
         "routes": routes,
         "comparisons": comparisons,
     }
-    (results / "feed_trial.json").write_text(json.dumps(found, indent=1) + "\n")
-    (results / "README.md").write_text(markdown(found))
+    (results / "feed_trial.json").write_text(portable(json.dumps(found, indent=1) + "\n", args.checkpoint))
+    (results / "README.md").write_text(portable(markdown(found), args.checkpoint))
     print(markdown(found))
 
 
