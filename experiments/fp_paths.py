@@ -102,7 +102,7 @@ def _numbers(tree: Any, prefix: str = "") -> dict[str, float]:
 
 def compare(reference: dict[int, dict[str, Any]], other: dict[int, dict[str, Any]]) -> dict[str, Any]:
     """Per-attempt agreement of two runs' outcomes (reference first)."""
-    from graspsim.protocol.check import outcome_sha256
+    from graspsim.studies.check import outcome_sha256
 
     indices = sorted(set(reference) & set(other))
     identical = category_flips = success_flips = gained = 0
@@ -146,7 +146,7 @@ def compare(reference: dict[int, dict[str, Any]], other: dict[int, dict[str, Any
 def against_baseline(baseline_path: Path, run: dict[int, dict[str, Any]]) -> dict[str, Any]:
     """A run's agreement with a committed baseline's rows (hashes and categories only: baselines keep no
     measurements)."""
-    from graspsim.protocol.check import attempt_row, load_baseline
+    from graspsim.studies.check import attempt_row, load_baseline
 
     rows = load_baseline(baseline_path).rows
     indices = sorted(set(rows) & set(run))
@@ -182,7 +182,7 @@ def main() -> None:
     parser.add_argument("--out", required=True)
     args = parser.parse_args()
     args.pythons = dict(item.split("=", 1) for item in args.python)
-    from graspsim.protocol.check import machine
+    from graspsim.studies.check import machine
 
     names = [*args.settings.split(","), *args.pythons]
     runs = {name: records(run(name, args)) for name in names}

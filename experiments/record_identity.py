@@ -20,7 +20,7 @@ import sys
 from pathlib import Path
 
 # fields that measure time or this machine, not the attempt
-TIMING_KEYS = ("wall_s", "policy_s", "mj_step_s", "render_s", "ik_s", "replan_wall_s", "phase_wall_s")
+TIMING_KEYS = ("timings", "wall_s", "replan_wall_s")
 
 CASES: dict[str, list[str]] = {
     "single": ["run", "--policy", "heuristic", "--objects", "household30", "--attempts", "6", "--seed", "3"],
@@ -71,8 +71,8 @@ def write_records(out: Path) -> dict[str, str]:
         for journal in sorted((out / "runs" / name).rglob("attempts.jsonl")):
             cell = journal.parent.relative_to(out / "runs" / name).as_posix()
             for line in journal.read_text().splitlines():
-                record = untimed(json.loads(line))
-                lines.append(json.dumps({"cell": cell, "record": record}, sort_keys=True))
+                record = untimed(json.loads(line))  # key order kept: the journal's own
+                lines.append(f"{cell}\t{record['index']:06d}\t{json.dumps(record)}")
         lines.sort()
         text = "\n".join(lines) + "\n"
         (out / "records" / f"{name}.jsonl").write_text(text)
@@ -85,10 +85,12 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("out", type=Path)
     parser.add_argument("--against", type=Path, help="a folder this script wrote earlier: compare its records")
+    parser.add_argument("--rehash", action="store_true", help="only re-read OUT_DIR's runs")
     args = parser.parse_args()
     for name, case in CASES.items():
-        run_case(name, case, args.out)
-    hashes = write_records(args.out)
+        if not args.rehash:
+            run_case(name, case, args.out)
+    write_records(args.out)
     if args.against is None:
         return 0
     differ = 0

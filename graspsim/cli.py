@@ -585,7 +585,7 @@ def policy_failed_exit(failed: str | None, args: argparse.Namespace) -> int:
 
 def _film_run(request: Any, out: Path, args: argparse.Namespace) -> None:
     """`run --video K`: K of the run's attempts filmed into OUT/videos/, each name printed as it is written."""
-    from graspsim.protocol.video_capture import VideoSettings, film_run
+    from graspsim.studies.video_capture import VideoSettings, film_run
 
     def on_video(video: Any) -> None:
         if args.quiet:
@@ -678,9 +678,9 @@ def _checked_policy(ref: PolicyRef, config: AttemptConfig) -> Any:
 
 
 def cmd_show(args: argparse.Namespace) -> int:
-    from graspsim.protocol.inspect import capture_attempt_frames
     from graspsim.protocol.rig import Rig
     from graspsim.report.strip import compose_strip
+    from graspsim.studies.inspect import capture_attempt_frames
 
     video = video_path(args.video) if args.video is not None else None
     request, run_dir = _show_request(args)
@@ -703,7 +703,7 @@ def cmd_show(args: argparse.Namespace) -> int:
 def _film_one(request: Any, policy: Any, index: int, video: Path, speed: float) -> tuple[Any, Any, Any]:
     """`show --video`: the attempt filmed; its record, strip frames and policy view, as capture_attempt_frames."""
     from graspsim.protocol.rig import Rig
-    from graspsim.protocol.video_capture import VideoSettings, film_attempt
+    from graspsim.studies.video_capture import VideoSettings, film_attempt
 
     settings = VideoSettings(speed=speed)
     filmed = film_attempt(Rig(request.config), policy, request.seed, index, video, settings, request.policy.spec)
@@ -711,9 +711,9 @@ def _film_one(request: Any, policy: Any, index: int, video: Path, speed: float) 
 
 
 def cmd_render(args: argparse.Namespace) -> int:
-    from graspsim.protocol.inspect import render_light_sheet
     from graspsim.protocol.rig import Rig
     from graspsim.sensors.camera import desk_scale_text
+    from graspsim.studies.inspect import render_light_sheet
 
     config = _config(args)
     check_out(Path(args.out), "--out", folder=True)
@@ -732,9 +732,9 @@ def cmd_render(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    """The performance numbers (graspsim.protocol.bench): per-phase wall time, the physics floor, render
+    """The performance numbers (graspsim.studies.bench): per-phase wall time, the physics floor, render
     times, worker start-up, memory and attempts per second; a table, or --json, and --out keeps the JSON."""
-    from graspsim.protocol.bench import BenchRequest, format_bench, parse_skip, run_bench
+    from graspsim.studies.bench import BenchRequest, format_bench, parse_skip, run_bench
 
     config = _config(args)
     skip = parse_skip(args.skip)
@@ -766,7 +766,7 @@ def cmd_sensitivity(args: argparse.Namespace) -> int:
     """The spoiled oracle along each axis, one run directory per point, then the JSON and the plot."""
     from tqdm import tqdm
 
-    from graspsim.protocol.sensitivity import (
+    from graspsim.studies.sensitivity import (
         PLOT_FILE,
         REPORT_FILE,
         SensitivityRequest,

@@ -5,7 +5,7 @@
     def test_still_grasps(graspsim_check):
         graspsim_check(policy="my_pkg:make_policy", protocol="ci/gate.toml", baseline="ci/gate.json", min_rate=0.8)
 
-The check is `graspsim check`'s (graspsim.protocol.check): a failure fails the test with the same explanation.
+The check is `graspsim check`'s (graspsim.studies.check): a failure fails the test with the same explanation.
 A test that takes the fixture is marked `graspsim` by itself (a test that imports the function can say
 `@pytest.mark.graspsim`), so `pytest -m graspsim` runs only them and `-m "not graspsim"` skips them.
 `pytest --graspsim-update-baseline` writes the baselines instead of checking them.  This module imports
@@ -39,11 +39,11 @@ def graspsim_check(
 ) -> Any:
     """Run the protocol (or reuse a finished `out`) and fail the calling test, with `graspsim check`'s
     explanation, when the policy's success rate is below `min_rate` or significantly below the baseline's.
-    Returns the CheckResult (graspsim.protocol.check); with update_baseline, writes the baseline and returns
+    Returns the CheckResult (graspsim.studies.check); with update_baseline, writes the baseline and returns
     its JSON instead."""
     from graspsim.errors import GraspsimError
     from graspsim.policy import PolicyRef
-    from graspsim.protocol import check
+    from graspsim.studies import check
 
     ref = PolicyRef(policy, tuple((policy_args or {}).items()))
     try:

@@ -145,7 +145,7 @@ def cli(capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> 
 
 
 def _made_here(baseline: str | Path | dict[str, Any]) -> bool:
-    from graspsim.protocol import check
+    from graspsim.studies import check
 
     data = json.loads(Path(baseline).read_text()) if isinstance(baseline, str | Path) else baseline
     return not check.machine_differences(data["machine"], check.machine())
@@ -154,7 +154,7 @@ def _made_here(baseline: str | Path | dict[str, Any]) -> bool:
 @pytest.fixture(scope="session")
 def made_here() -> Callable[[str | Path | dict[str, Any]], bool]:
     """made_here(baseline): whether a baseline (a path or its JSON) was made on this machine under these
-    library versions (graspsim.protocol.check.machine_differences finds none).  Only then may a test demand its
+    library versions (graspsim.studies.check.machine_differences finds none).  Only then may a test demand its
     outcomes bit for bit; elsewhere a few may flip (docs/ci.md), and the test asserts what `graspsim check`
     decides."""
     return _made_here

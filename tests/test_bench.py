@@ -15,7 +15,8 @@ from graspsim.errors import SpecError
 from graspsim.grasp import GraspPose
 from graspsim.policy import PolicyRef, load_policy
 from graspsim.protocol.attempt import run_attempt
-from graspsim.protocol.bench import (
+from graspsim.sensors.camera import CAMERAS
+from graspsim.studies.bench import (
     SECTIONS,
     BenchRequest,
     PhysicsFloor,
@@ -29,7 +30,6 @@ from graspsim.protocol.bench import (
     run_bench,
     worker_counts,
 )
-from graspsim.sensors.camera import CAMERAS
 
 ORACLE = PolicyRef("oracle", ())
 STEP_TOLERANCE = 0.1  # the floor's object settles on nominal properties first: a few steps of stall may differ

@@ -1,4 +1,4 @@
-"""`graspsim check` and `graspsim replay` (graspsim.protocol.check, graspsim.commands.check).
+"""`graspsim check` and `graspsim replay` (graspsim.studies.check, graspsim.commands.check).
 
 The shipped GG-CNN with its grasp centres moved 3 cm (tests/degraded_ggcnn.py) must fail the check against the
 committed gate baseline (tests/baselines/ci-gate-ggcnn.json), and the unchanged network must pass it, through
@@ -32,7 +32,7 @@ import pytest
 from graspsim.cli import main
 from graspsim.errors import SpecError
 from graspsim.policy import PolicyRef
-from graspsim.protocol import check
+from graspsim.studies import check
 
 REPO = Path(__file__).resolve().parents[1]
 OWN_ATTEMPTS = 6  # the baseline this module makes: the gate's first 6 attempts of the shipped GG-CNN

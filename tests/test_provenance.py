@@ -14,10 +14,10 @@ import pytest
 
 from graspsim import provenance
 from graspsim.cli import main
-from graspsim.protocol import check
 from graspsim.protocol.journal import RunDirectory, read_journal
 from graspsim.protocol.request import RunRequest
 from graspsim.report.paired import MACHINE_CAVEAT as COMPARE_CAVEAT
+from graspsim.studies import check
 
 RUN = ["run", "--policy", "oracle", "--objects", "primitives", "--attempts", "2", "--quiet"]
 NOTE = "graspsim: note:"

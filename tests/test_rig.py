@@ -137,8 +137,8 @@ def test_phase_list_edits_name_a_phase_that_exists():
 def test_show_frames_come_from_the_protocol_side_and_the_strip_composes_them(rig, tmp_path):
     import cv2
 
-    from graspsim.protocol.inspect import FRAME_H, FRAME_W, capture_attempt_frames
     from graspsim.report.strip import compose_strip
+    from graspsim.studies.inspect import FRAME_H, FRAME_W, capture_attempt_frames
 
     oracle = load_policy(PolicyRef("oracle"))
     record, frames, policy_view = capture_attempt_frames(rig, oracle, 0, 2)

@@ -10,7 +10,8 @@ import pytest
 from graspsim.cli import main
 from graspsim.config import AttemptConfig, SceneConfig
 from graspsim.errors import SpecError
-from graspsim.protocol.sensitivity import (
+from graspsim.report.summary import wilson_interval
+from graspsim.studies.sensitivity import (
     AXES,
     default_points,
     format_report,
@@ -18,7 +19,6 @@ from graspsim.protocol.sensitivity import (
     plot_sensitivity,
     sensitivity_report,
 )
-from graspsim.report.summary import wilson_interval
 
 
 def _summary(successes: int, n: int, **failures: int) -> dict:

@@ -13,7 +13,6 @@ from graspsim.errors import SpecError
 from graspsim.policy import PolicyRef, load_policy
 from graspsim.policy_check import camera_pose
 from graspsim.protocol.attempt import run_attempt
-from graspsim.protocol.inspect import render_light_sheet
 from graspsim.protocol.rig import Rig
 from graspsim.sensors.camera import CAMERAS, MOUNTS, desk_metres_per_pixel, desk_scale_text
 from graspsim.sensors.depth_noise import DepthNoiseModel
@@ -21,6 +20,7 @@ from graspsim.sensors.observation import Light
 from graspsim.sensors.perturb import PERTURBATIONS, apply_perturbations, parse_perturbation
 from graspsim.sensors.pipeline import SensorPipeline
 from graspsim.sensors.streams import NoiseStreams
+from graspsim.studies.inspect import render_light_sheet
 from graspsim.world import DESK_TOP_Z, FIXED_CAMERA_POS, WRIST_OBSERVATION_CAMERA_POS, capture_height_m
 
 REPO = Path(__file__).resolve().parents[1]

@@ -20,7 +20,8 @@ from graspsim.config import AttemptConfig
 from graspsim.errors import SpecError
 from graspsim.policy import PolicyRef
 from graspsim.protocol.journal import read_journal
-from graspsim.protocol.sweep import (
+from graspsim.report.summary import wilson_interval
+from graspsim.studies.sweep import (
     SWEEP_FILE,
     SWEEP_SUMMARY_FILE,
     Cell,
@@ -29,7 +30,6 @@ from graspsim.protocol.sweep import (
     parse_perturbation_set,
     set_label,
 )
-from graspsim.report.summary import wilson_interval
 
 ATTEMPTS = 2
 # 2 policies x 2 levels x (none, gaussian noise) = 8 cells of 2 attempts

@@ -19,8 +19,8 @@ from graspsim.config import AttemptConfig, SceneConfig, SensorConfig
 from graspsim.policy import PolicyRef, load_policy
 from graspsim.protocol.attempt import run_attempt
 from graspsim.protocol.rig import Rig
-from graspsim.protocol.video_capture import VideoSettings, _Camera, film_attempt
 from graspsim.report.video import END_CARD_S, VIDEO_FPS, choose_attempts, evenly
+from graspsim.studies.video_capture import VideoSettings, _Camera, film_attempt
 
 TIMESTEP = 0.002  # the tabletop's physics step
 

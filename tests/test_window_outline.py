@@ -131,8 +131,8 @@ def test_the_gallery_note_names_the_outline():
 
 
 def test_the_video_panel_grows_to_hold_a_window_past_the_work_area() -> None:
-    from graspsim.protocol.video_capture import _panel_square
     from graspsim.sensors.observation import Light, Observation
+    from graspsim.studies.video_capture import _panel_square
 
     K = np.array([[504.0, 0.0, 319.5], [0.0, 504.0, 287.5], [0.0, 0.0, 1.0]])
     depth = np.full((576, 640), 0.7, dtype=np.float32)

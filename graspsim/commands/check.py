@@ -1,7 +1,7 @@
 """`graspsim check`: fail a build whose policy no longer grasps as its committed baseline says it did (exit 0
 pass, 1 regression, 2 a usage mistake); `graspsim replay`: re-run one attempt of a baseline exactly and show it.
 
-The decision and the baseline file are graspsim.protocol.check's; docs/ci.md says how to choose the attempts,
+The decision and the baseline file are graspsim.studies.check's; docs/ci.md says how to choose the attempts,
 the thresholds and what to do when the check fails.
 """
 
@@ -112,7 +112,7 @@ def _progress(args: argparse.Namespace, out: Path | None, attempts: int) -> tupl
 
 
 def cmd_check(args: argparse.Namespace) -> int:
-    from graspsim.protocol import check
+    from graspsim.studies import check
 
     out = cli.check_out(Path(args.out), "--out", folder=True) if args.out else None
     baseline = Path(args.baseline)
@@ -157,7 +157,7 @@ def _request(args: argparse.Namespace) -> Any:
 
 def _replay_request(args: argparse.Namespace) -> tuple[Any, Any]:
     """The baseline and the run of its attempt: the baseline's own policy, or --policy's."""
-    from graspsim.protocol.check import load_baseline
+    from graspsim.studies.check import load_baseline
 
     if args.policy is None and args.policy_arg:
         raise SpecError("command line", "--policy-arg", args.policy_arg[0], "applies to a --policy given here only")
@@ -172,7 +172,7 @@ def _replay_request(args: argparse.Namespace) -> tuple[Any, Any]:
 
 def _replay_note(row: dict[str, Any], record: dict[str, Any]) -> str:
     """Whether the replayed outcome is the baseline's: bit for bit, in category only, or not at all."""
-    from graspsim.protocol.check import outcome_sha256
+    from graspsim.studies.check import outcome_sha256
 
     category = record["outcome"]["category"]
     if outcome_sha256(record["outcome"]) == row.get("outcome_sha256"):
@@ -183,9 +183,9 @@ def _replay_note(row: dict[str, Any], record: dict[str, Any]) -> str:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from graspsim.protocol.inspect import capture_attempt_frames
     from graspsim.protocol.rig import Rig
     from graspsim.report.strip import compose_strip
+    from graspsim.studies.inspect import capture_attempt_frames
 
     video = cli.video_path(args.video) if args.video is not None else None
     baseline, request = _replay_request(args)

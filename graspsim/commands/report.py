@@ -3,7 +3,7 @@ report: report.md (tables), PNG plots, and report.html, one self-contained page 
 
 The tables and plots come from the journals alone (graspsim.report).  The gallery's images need physics and
 rendering, which graspsim.report never does, so this command re-runs each chosen failed attempt from its
-run's run.json through graspsim.protocol.inspect (as `graspsim show` does), renders the side camera where it
+run's run.json through graspsim.studies.inspect (as `graspsim show` does), renders the side camera where it
 ended, and hands the images to graspsim.report.strip and graspsim.report.html; each image says whether its
 re-run ended as the journal says.
 """
@@ -122,7 +122,7 @@ class _Rerunner:
     def rerun(self, run: Any, index: int) -> tuple[dict[str, Any], np.ndarray, np.ndarray | None, str]:
         """The attempt again: its record, the side camera where it ended, the policy's view, and what that
         view is."""
-        from graspsim.protocol.inspect import capture_attempt_frames
+        from graspsim.studies.inspect import capture_attempt_frames
 
         request, rig, policy = self.parts(run)
         watched = _Observing(policy)
@@ -141,7 +141,7 @@ def _side_view(rig: Any) -> np.ndarray:
     arm there; a slip or miss ends after the hold)."""
     import mujoco
 
-    from graspsim.protocol.inspect import FRAME_H, FRAME_W, SIDE_CAMERA
+    from graspsim.studies.inspect import FRAME_H, FRAME_W, SIDE_CAMERA
 
     renderer = mujoco.Renderer(rig.scene.model, height=FRAME_H, width=FRAME_W)
     try:

@@ -1,6 +1,6 @@
 """`graspsim sweep`: several policies under several light levels and interference sets, every cell on the same
 scenes (paired), one run directory per cell, resumable as a whole, one progress bar, one combined table
-(graspsim.protocol.sweep)."""
+(graspsim.studies.sweep)."""
 
 from __future__ import annotations
 
@@ -207,7 +207,7 @@ def _config(args: argparse.Namespace) -> AttemptConfig:
 
 def _perturbation_sets(args: argparse.Namespace, protocol: Any) -> tuple[tuple[tuple[str, float], ...], ...]:
     """`none`, the protocol file's `perturbation_sets`, then each --perturb-set, each once, in that order."""
-    from graspsim.protocol.sweep import parse_perturbation_set
+    from graspsim.studies.sweep import parse_perturbation_set
 
     sets: list[tuple[tuple[str, float], ...]] = [()]
     if protocol is not None:
@@ -218,7 +218,7 @@ def _perturbation_sets(args: argparse.Namespace, protocol: Any) -> tuple[tuple[t
 
 def sweep_request(args: argparse.Namespace) -> Any:
     """The SweepRequest the flags (and the protocol file) describe; every mistake is refused here."""
-    from graspsim.protocol.sweep import SweepRequest
+    from graspsim.studies.sweep import SweepRequest
 
     policies = _policies(args.policy, args.policy_arg)
     protocol = _protocol(args)
@@ -272,8 +272,8 @@ def _progress(args: argparse.Namespace, out: Path, total: int) -> tuple[Any, Any
 
 
 def _failed_sentence(summary: dict[str, Any]) -> str | None:
-    from graspsim.protocol.sweep import failed_cells
     from graspsim.report.summary import POLICY_FAILURES
+    from graspsim.studies.sweep import failed_cells
 
     failed = failed_cells(summary)
     if not failed:
@@ -288,7 +288,7 @@ def _failed_sentence(summary: dict[str, Any]) -> str | None:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from graspsim.protocol.sweep import SWEEP_SUMMARY_FILE, format_sweep_table, run_sweep
+    from graspsim.studies.sweep import SWEEP_SUMMARY_FILE, format_sweep_table, run_sweep
 
     request = sweep_request(args)
     out = cli.check_out(Path(args.out), "--out", folder=True)

@@ -1,6 +1,6 @@
 """Contact sheets of one scene under several light levels (`graspsim render`).
 
-compose_light_sheet composes observations it is given: graspsim.protocol.inspect.capture_light_levels takes
+compose_light_sheet composes observations it is given: graspsim.studies.inspect.capture_light_levels takes
 them with a Rig.
 """
 
@@ -18,7 +18,7 @@ from graspsim.sensors.observation import Observation
 from graspsim.world import WORK_AREA_HALF_XY
 
 if TYPE_CHECKING:
-    from graspsim.protocol.inspect import LightCapture
+    from graspsim.studies.inspect import LightCapture
 
 TILE_W = 320
 

@@ -1,6 +1,6 @@
 """A strip of side-camera frames through one attempt, with the outcome written on it (`graspsim show`).
 
-Composes images it is given: graspsim.protocol.inspect.capture_attempt_frames runs the attempt and renders.
+Composes images it is given: graspsim.studies.inspect.capture_attempt_frames runs the attempt and renders.
 The banner says what the record says, in words a reader can check against the frames: the category, its
 cause (what collided and how hard, why the IK refused, how far the target rose), and the measurements, with
 "—" where the record has none.

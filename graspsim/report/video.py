@@ -1,6 +1,6 @@
 """Videos of attempts: frames composed into an MP4 through imageio (its ffmpeg plugin, imageio-ffmpeg).
 
-Composes images it is given: graspsim.protocol.video_capture runs the attempt and renders.  A frame is the side
+Composes images it is given: graspsim.studies.video_capture runs the attempt and renders.  A frame is the side
 camera beside the policy's view with the predicted grasp drawn on it (the strip's panel, report/strip.py), over
 a caption bar: the attempt, the phase and the simulated time.  The video ends on an outcome card, the last frame
 dimmed under the strip's banner (category, cause, measurements), so a reader sees why it ended as it did.
