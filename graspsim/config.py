@@ -17,7 +17,6 @@ import collections
 import dataclasses
 import difflib
 import math
-import numbers
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -25,6 +24,18 @@ from typing import TYPE_CHECKING, Any, Literal, get_args
 
 from graspsim.errors import SpecError
 from graspsim.scene.layout import DEFAULT_TARGET_RULE, TargetRule, parse_target_rule
+from graspsim.validate import (
+    Check,
+    at_least,
+    at_most,
+    boolean,
+    count,
+    non_empty,
+    non_negative,
+    one_of,
+    or_none,
+    real,
+)
 from graspsim.world import gripper_facts
 
 if TYPE_CHECKING:
@@ -38,9 +49,6 @@ DEPTH_NOISE: tuple[str, ...] = get_args(DepthNoise)
 SCHEDULES: tuple[str, ...] = get_args(Schedule)
 ExecutionMode = Literal["open-loop", "closed-loop"]
 EXECUTION_MODES: tuple[str, ...] = get_args(ExecutionMode)
-
-Check = Callable[[Any], "str | None"]  # the reason a value is refused, or None
-
 
 # --- the registries names are checked against, imported on first use: `import graspsim` stays light -------------
 
@@ -67,46 +75,6 @@ def light_level_names() -> tuple[str, ...]:
     from graspsim.scene.lights import LIGHT_LEVELS
 
     return tuple(LIGHT_LEVELS)
-
-
-# --- field checks ------------------------------------------------------------------------------------------------
-
-
-def _real(value: Any) -> str | None:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        return "must be a number"
-    try:
-        return None if math.isfinite(value) else "must be finite"
-    except OverflowError:  # an int past what a float holds (10**400)
-        return "must be a number a float holds (at most about 1.8e308)"
-
-
-def positive(value: Any) -> str | None:
-    return _real(value) or (None if value > 0 else "must be positive")
-
-
-def non_negative(value: Any) -> str | None:
-    return _real(value) or (None if value >= 0 else "must be zero or more")
-
-
-def finite(value: Any) -> str | None:
-    return _real(value)
-
-
-def count(value: Any) -> str | None:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        return "must be a whole number"
-    return None if value >= 1 else "must be at least 1"
-
-
-def at_most(high: float, why: str, low: Check = positive, unit: str = "") -> Check:
-    """`low`'s check, then an upper bound that says why (physical plausibility, or what a larger value costs):
-    a value past it is a typo or a probe (1e300 overflows float32 images), never a setting."""
-
-    def check(value: Any) -> str | None:
-        return low(value) or (None if value <= high else f"must be at most {high:,g}{unit} ({why})")
-
-    return check
 
 
 # the upper bounds of the fields below, each with the reason a user reads in the refusal
@@ -140,35 +108,6 @@ MAX_PERTURBATIONS = 16
 PERTURBATIONS_WHY = "each is a pass over every image; the papers apply one"
 PREDICTIONS_MAX = 1000
 PREDICTIONS_WHY = "no approach makes that many predictions: a minute at 10 Hz is 600"
-
-
-def boolean(value: Any) -> str | None:
-    return None if isinstance(value, bool) else "must be true or false"
-
-
-def non_empty(value: Any) -> str | None:
-    return None if isinstance(value, str) and value.strip() else "must be a non-empty name"
-
-
-def one_of(names: Callable[[], Iterable[str]], optional: bool = False) -> Check:
-    """A check that the value is one of a registry's names (None too, if optional)."""
-
-    def check(value: Any) -> str | None:
-        known = tuple(names())
-        if (optional and value is None) or value in known:
-            return None
-        return f"unknown; known: {', '.join(known)}"
-
-    return check
-
-
-def _above(low: float) -> Check:
-    return lambda value: _real(value) or (None if value >= low else f"must be at least {low:g}")
-
-
-def _or_none(check: Check) -> Check:
-    """`check`, or None (a field's 'not set')."""
-    return lambda value: None if value is None else check(value)
 
 
 # the fields' checks with their upper bounds (what each bound stands for is in its reason, above)
@@ -209,7 +148,7 @@ def _perturbations(value: Any) -> str | None:
         if label not in PERTURBATIONS:
             return f"unknown perturbation {label!r}; known: {', '.join(PERTURBATIONS)}"
         spec = PERTURBATIONS[label]
-        if _real(amount) or not spec.low <= amount <= spec.high:
+        if real(amount) or not spec.low <= amount <= spec.high:
             return f"{label} = {amount!r} must lie in [{spec.low}, {spec.high}]"
     return None
 
@@ -318,7 +257,7 @@ class ExecutionConfig(_Checked):
     ik_rotation_tol_rad: float = spec(0.02, at_most(0.5, "30 degrees off the target is another grasp", unit=" rad"))
     ik_max_iters: int = spec(200, at_most(100_000, "each is a solve, and the default converges in tens", count))
     # an IK solution with a link (elbow, wrist) lower is refused
-    ik_min_link_height_m: float = spec(0.06, at_most(REACH_M, REACH_WHY, _above(-REACH_M), " m"))
+    ik_min_link_height_m: float = spec(0.06, at_most(REACH_M, REACH_WHY, at_least(-REACH_M), " m"))
     # Cartesian waypoints along the descent and the lift: both stay straight
     descend_waypoints: int = spec(5, at_most(1000, "one a millimetre along a metre", count))
     # actuator targets are updated every 5 physics steps (100 Hz at 2 ms)
@@ -327,7 +266,7 @@ class ExecutionConfig(_Checked):
     # approach, every 1/replan_hz s of simulated time and no sooner than latency_s after the last prediction
     mode: ExecutionMode = spec("open-loop", one_of(lambda: EXECUTION_MODES), lambda: EXECUTION_MODES)
     replan_hz: float = spec(10.0, at_most(100.0, "faster than the cameras stream: 30-90 frames a second", unit=" Hz"))
-    latency_s: float | None = spec(None, _or_none(duration_or_0))  # None: each prediction's measured inference time
+    latency_s: float | None = spec(None, or_none(duration_or_0))  # None: each prediction's measured inference time
     jump_m: float = spec(0.04, length)  # a re-predicted target farther than this from the current one is a jump
     # ... or turned more than this (mod 180 degrees)
     jump_deg: float = spec(30.0, at_most(90.0, "angles compare mod 180 degrees: none differ by more", unit=" degrees"))
@@ -378,7 +317,7 @@ class SceneConfig(_Checked):
     # object gets a near-equal share; blocks: attempts_per_object consecutive attempts per object, objects in
     # order (LAH-Net's 20 objects x 10 attempts), then around again
     schedule: Schedule = spec("round_robin", one_of(lambda: SCHEDULES), lambda: SCHEDULES)
-    attempts_per_object: int | None = spec(None, _or_none(at_most(MAX_ATTEMPTS, ATTEMPTS_WHY, count)))  # blocks
+    attempts_per_object: int | None = spec(None, or_none(at_most(MAX_ATTEMPTS, ATTEMPTS_WHY, count)))  # blocks
     object_ids: tuple[str, ...] = spec((), _object_ids)  # only these objects of the set, in this order; (): all
     # a moving target: during the approach a hidden pusher under the desk slides the target push_m along a direction
     # and turns it push_deg, at a moment drawn from the attempt's seed (graspsim.control.closed_loop.Push)
