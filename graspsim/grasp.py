@@ -81,6 +81,20 @@ class GraspPose:
             "surface_z": round(float(self.surface_z), 6),
         }
 
+    @classmethod
+    def from_dict(cls, pose: dict[str, Any], approach_height_m: float | None = None) -> GraspPose:
+        """The GraspPose a record's (or a label's) `pose` describes: to_dict's inverse, to its rounding (1 um,
+        1 urad).  `approach_height_m` replaces the recorded one (a label re-executed with today's config)."""
+        requested = pose.get("requested_opening_m")
+        return cls(
+            position=(float(pose["position"][0]), float(pose["position"][1]), float(pose["position"][2])),
+            yaw=float(pose["yaw"]),
+            opening_m=float(pose["opening_m"]),
+            approach_height_m=float(pose["approach_height_m"] if approach_height_m is None else approach_height_m),
+            surface_z=float(pose["surface_z"]),
+            requested_opening_m=None if requested is None else float(requested),
+        )
+
 
 def wrap_angle(angle: float) -> float:
     """Map an angle to (-pi/2, pi/2]: a parallel grasp is the same grasp turned by pi."""

@@ -23,7 +23,6 @@ from graspsim.studies.bench import (
     booked_physics,
     execution_phases,
     format_bench,
-    grasp_pose,
     measure_render,
     measure_workers,
     parse_skip,
@@ -103,7 +102,7 @@ def test_floor_rig_holds_only_the_target(ec66_rig):
 
 def test_grasp_pose_round_trips_through_the_record():
     pose = GraspPose((0.0123456, -0.05, 0.03), 0.7, 0.05, 0.1, 0.045, 0.09)
-    assert grasp_pose(pose.to_dict()).to_dict() == pose.to_dict()
+    assert GraspPose.from_dict(pose.to_dict()).to_dict() == pose.to_dict()
 
 
 @pytest.mark.slow  # every camera preset rendered at two sizes

@@ -55,14 +55,7 @@ def choose_grasps(dataset: Dataset, grasps: int, seed: int = 0) -> list[tuple[in
 
 def label_pose(grasp: dict[str, Any], config: AttemptConfig) -> GraspPose:
     """The world grasp a label's trial executed, with the configured approach height."""
-    pose = grasp["pose"]
-    return GraspPose(
-        tuple(float(v) for v in pose["position"]),  # type: ignore[arg-type]
-        float(pose["yaw"]),
-        float(pose["opening_m"]),
-        config.execution.approach_height_m,
-        float(pose["surface_z"]),
-    )
+    return GraspPose.from_dict(grasp["pose"], approach_height_m=config.execution.approach_height_m)
 
 
 class ArmJudge:

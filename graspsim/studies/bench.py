@@ -213,18 +213,6 @@ def execution_phases(timings: dict[str, Any]) -> list[str]:
     return [phase for phase in phase_seconds(timings) if phase not in NOT_EXECUTION]
 
 
-def grasp_pose(pose: dict[str, Any]) -> GraspPose:
-    """The GraspPose a record's `pose` describes (GraspPose.to_dict's inverse, to its rounding: 1 um, 1 urad)."""
-    return GraspPose(
-        position=tuple(float(p) for p in pose["position"]),  # type: ignore[arg-type]
-        yaw=float(pose["yaw"]),
-        opening_m=float(pose["opening_m"]),
-        approach_height_m=float(pose["approach_height_m"]),
-        surface_z=float(pose["surface_z"]),
-        requested_opening_m=float(pose["requested_opening_m"]),
-    )
-
-
 def _object_parts(scene: Scene, object_id: str) -> tuple[int, np.ndarray]:
     """An object's body id and its collision geoms (named OBJ_c0, OBJ_c1, ... by tabletop.add_objects)."""
     model = scene.model
@@ -280,7 +268,7 @@ class PhysicsFloor:
         if rig.mount == "wrist":  # the harness captured from the observation pose and planned from there
             timer.start("observe_pose")
             rig.executor.move_to_observation_pose()
-        trace = rig.executor.execute(grasp_pose(pose), timer)
+        trace = rig.executor.execute(GraspPose.from_dict(pose), timer)
         physics.update({phase: _entry(*tally) for phase, tally in trace.physics.items()})
         return {
             "target": target,
