@@ -38,8 +38,7 @@ CASES: dict[str, list[str]] = {
     ],
     "check": [
         "check", "--protocol", "ci-gate", "--policy", "ggcnn", "--baseline", "tests/baselines/ci-gate-ggcnn.json",
-        "--attempts", "8",
-    ],
+    ],  # the CI gate's 40 attempts
 }
 
 
@@ -55,8 +54,7 @@ def untimed(record: dict) -> dict:
 def run_case(name: str, args: list[str], out: Path) -> None:
     run_dir = out / "runs" / name
     command = [sys.executable, "-m", "graspsim", *args, "--out", str(run_dir), "--quiet"]
-    if args[0] != "check":
-        command += ["--workers", "2"]
+    command += ["--workers", "2"]
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
     done = subprocess.run(command, env=env, capture_output=True, text=True)
     if done.returncode not in (0, 1):
