@@ -10,7 +10,7 @@ input kind and size, so a wrong output count or shape is named as such, not as a
 
 The probe checks what a policy returns (its types), not how good a grasp is: values are the attempts' business.
 It runs under the attempts' own time limit (ExecutionConfig.policy_timeout_s, enforced as the attempts enforce
-it: graspsim.protocol.attempt.call_with_time_limit), so a policy that hangs is refused at load in that time,
+it: graspsim.time_limit.call_with_time_limit), so a policy that hangs is refused at load in that time,
 not after a silent wait, and before any attempt runs.
 """
 
@@ -246,7 +246,7 @@ def check_map_network(policy: Any, obs: Observation, spec: str, limit_s: float =
     outputs against the contract, and a channel mismatch named as the input kind to set."""
     import torch
 
-    from graspsim.protocol.attempt import PolicyTimeout, call_with_time_limit
+    from graspsim.time_limit import PolicyTimeout, call_with_time_limit
 
     def forward(x: Any) -> Any:
         with torch.no_grad():  # inside the call: a watchdog's thread has its own grad mode
@@ -302,7 +302,7 @@ def check_policy(policy: Any, config: AttemptConfig, spec: str) -> list[str]:
     mirrored or turned angle, another scale, grasps beside the bars) is refused naming what to set.  Returns the
     notes a run's header carries where the evidence is weaker than a refusal (another channel order grasps the
     bars better, a crop overriding its profile's)."""
-    from graspsim.protocol.attempt import PolicyTimeout, call_with_time_limit
+    from graspsim.time_limit import PolicyTimeout, call_with_time_limit
 
     needs = _check_needs(policy, spec)
     obs = probe_observation(config, needs)

@@ -1,7 +1,7 @@
 """An attempt's outcome does not depend on torch's thread count.  A network's outputs move in their last bits
 with the intra-op thread count, and that moved a contact force: GG-CNN2's household30 attempt 1 hit the protective
 stop at 172.3 N with torch's default two threads and at 171.4 N on one (a pool worker's), so `graspsim show` and
-`report` did not reproduce the journal.  Predictions now run on one thread (protocol.attempt.one_torch_thread)."""
+`report` did not reproduce the journal.  Predictions now run on one thread (graspsim.time_limit.one_torch_thread)."""
 
 from __future__ import annotations
 
@@ -13,8 +13,9 @@ torch = pytest.importorskip("torch")
 
 from graspsim.config import AttemptConfig, SceneConfig  # noqa: E402
 from graspsim.policy import PolicyRef, load_policy  # noqa: E402
-from graspsim.protocol.attempt import one_torch_thread, run_attempt  # noqa: E402
+from graspsim.protocol.attempt import run_attempt  # noqa: E402
 from graspsim.protocol.rig import Rig  # noqa: E402
+from graspsim.time_limit import one_torch_thread  # noqa: E402
 
 
 def _record_without_timings(rig: Rig, policy, index: int) -> dict:

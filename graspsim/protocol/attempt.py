@@ -8,10 +8,6 @@ record's outcome category; run_attempt itself does not raise.
 
 from __future__ import annotations
 
-import contextlib
-import signal
-import sys
-import threading
 import traceback
 from collections.abc import Callable
 from typing import Any
@@ -26,6 +22,7 @@ from graspsim.policy import policy_needs
 from graspsim.protocol.rig import Rig
 from graspsim.protocol.seeds import attempt_rng, sensor_rng
 from graspsim.scoring import Outcome, judge
+from graspsim.time_limit import PolicyTimeout, call_with_time_limit
 from graspsim.world import DESK_TOP_Z
 
 
@@ -249,81 +246,6 @@ def lost_record(
     }
 
 
-class PolicyTimeout(BaseException):
-    """policy.predict ran past ExecutionConfig.policy_timeout_s.  A BaseException, so a policy's own
-    `except Exception` cannot swallow it."""
-
-
-def call_with_time_limit(fn: Callable[[Any], Any], arg: Any, limit_s: float) -> Any:
-    """fn(arg), or PolicyTimeout once it has run `limit_s` seconds.
-
-    In a main thread (the serial backend, every spawned pool worker) SIGALRM interrupts the call itself, at
-    the next Python bytecode: a sleep or a Python loop stops there, a long native call (one torch kernel) at its
-    end.  Elsewhere (a thread, or a main thread whose real-time timer is already armed by someone else) a
-    watchdog waits for the call in a helper thread and gives up on it after the limit: the abandoned call runs
-    on in the background, as no thread can be stopped from outside."""
-    in_main = threading.current_thread() is threading.main_thread()
-    with one_torch_thread():
-        if in_main and hasattr(signal, "setitimer") and signal.getitimer(signal.ITIMER_REAL)[0] == 0.0:
-            return _call_under_alarm(fn, arg, limit_s)
-        return _call_under_watchdog(fn, arg, limit_s)
-
-
-@contextlib.contextmanager
-def one_torch_thread() -> Any:
-    """Run a prediction on one torch thread, the count restored after.  A network's outputs depend in their last
-    bits on torch's intra-op thread count (the order of its sums), and a last bit can move a contact force or
-    flip a borderline grasp: one thread everywhere keeps an attempt's outcome the same in a serial run (torch's
-    default: every core), in a pool worker, in `show`, `report` and `replay`, on any machine's core count."""
-    torch = sys.modules.get("torch")  # a policy without torch never pays its import
-    before = torch.get_num_threads() if torch is not None else 1
-    if before != 1:
-        torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        if before != 1:
-            torch.set_num_threads(before)
-
-
-def _call_under_alarm(fn: Callable[[Any], Any], arg: Any, limit_s: float) -> Any:
-    armed = [True]  # an alarm landing after fn returned (before the timer is cleared) must not count
-
-    def expire(signum: int, frame: Any) -> None:
-        if armed[0]:
-            raise PolicyTimeout(limit_s)
-
-    previous = signal.signal(signal.SIGALRM, expire)
-    signal.setitimer(signal.ITIMER_REAL, limit_s)
-    try:
-        result = fn(arg)
-        armed[0] = False
-        return result
-    finally:
-        armed[0] = False
-        signal.setitimer(signal.ITIMER_REAL, 0.0)
-        signal.signal(signal.SIGALRM, previous)
-
-
-def _call_under_watchdog(fn: Callable[[Any], Any], arg: Any, limit_s: float) -> Any:
-    outcome: dict[str, Any] = {}
-
-    def call() -> None:
-        try:
-            outcome["value"] = fn(arg)
-        except BaseException as exc:  # handed to the caller's thread below
-            outcome["error"] = exc
-
-    worker = threading.Thread(target=call, name="policy.predict", daemon=True)
-    worker.start()
-    worker.join(limit_s)
-    if worker.is_alive():
-        raise PolicyTimeout(limit_s)
-    if "error" in outcome:
-        raise outcome["error"]
-    return outcome["value"]
-
-
 def book_physics(record: dict[str, Any], phase: str, steps: int, seconds: float) -> None:
     """A phase's physics steps into the record (`physics`: {phase: steps}, a pure function of the attempt, like
     the rest of the record) and the wall seconds inside mj_step aside, for `timings["mj_step"]`."""
@@ -345,9 +267,7 @@ def jsonable(obj: Any) -> Any:
 
 
 __all__ = [
-    "PolicyTimeout",
     "attempt_rng",
-    "call_with_time_limit",
     "jsonable",
     "lost_record",
     "report_stage",
