@@ -371,7 +371,9 @@ class SensorConfig(_Checked):
     perturbations: tuple[tuple[str, float], ...] = spec((), _perturbations)
 
 
-_SECTIONS: dict[str, type] = {
+# the config's sections, by the name a protocol file's table, run.json and a flag's SECTION.FIELD give them:
+# the one table of them (the command line and protocol files read it here)
+SECTIONS: dict[str, type] = {
     "scene": SceneConfig,
     "sensor": SensorConfig,
     "execution": ExecutionConfig,
@@ -389,7 +391,7 @@ class AttemptConfig:
     scoring: ScoringConfig = field(default_factory=ScoringConfig)
 
     def __post_init__(self) -> None:
-        for section, cls in _SECTIONS.items():
+        for section, cls in SECTIONS.items():
             if not isinstance(getattr(self, section), cls):
                 raise SpecError("AttemptConfig", section, getattr(self, section), f"must be a {cls.__name__}")
         if self.scoring.lift_height_m >= self.execution.lift_m:  # the object cannot rise more than the arm lifts it
@@ -422,12 +424,12 @@ class AttemptConfig:
     def from_dict(cls, data: dict[str, Any]) -> AttemptConfig:
         """The inverse of to_dict, also after a JSON round trip (lists back to tuples); unknown keys are errors."""
         for section in data:
-            if section not in _SECTIONS:
+            if section not in SECTIONS:
                 raise SpecError(
-                    "AttemptConfig", section, data[section], f"unknown section; known: {', '.join(_SECTIONS)}"
+                    "AttemptConfig", section, data[section], f"unknown section; known: {', '.join(SECTIONS)}"
                 )
         sections = {}
-        for section, section_cls in _SECTIONS.items():
+        for section, section_cls in SECTIONS.items():
             values = dict(data.get(section, {}))
             known = [f.name for f in dataclasses.fields(section_cls)]
             for key in values:

@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from graspsim.config import AttemptConfig, ExecutionConfig, SceneConfig, ScoringConfig, SensorConfig, validate_scene
+from graspsim.config import SECTIONS, AttemptConfig, validate_scene
 from graspsim.errors import SpecError, validation_spec_error
 from graspsim.paths import PROTOCOLS_DIR, shipped_path
 from graspsim.protocol.request import check_protocol_text
@@ -40,12 +40,6 @@ if TYPE_CHECKING:
     from graspsim.policy import PolicyRef
     from graspsim.protocol.request import RunRequest
 
-SECTIONS: dict[str, type] = {
-    "scene": SceneConfig,
-    "sensor": SensorConfig,
-    "execution": ExecutionConfig,
-    "scoring": ScoringConfig,
-}
 _SECTION_OF_CLASS = {cls.__name__: section for section, cls in SECTIONS.items()}
 TOP_LEVEL_OVERRIDES = ("seed", "attempts", "lights", "perturbation_sets")  # besides SECTION.FIELD
 Perturbations = tuple[tuple[str, float], ...]
