@@ -1,5 +1,7 @@
-"""The shape of the house: graspsim never imports policies, policies use only graspsim's public API, `import
-graspsim` stays light, no function in graspsim/ is over 60 lines, and the whole policy registry holds."""
+"""The shape of the house: graspsim never imports policies, policies use only graspsim's public API, every import
+goes down the layers of LAYERS (docs/DESIGN.md section 2), no module imports another in a circle, no module uses
+another's underscore names, `import graspsim` stays light, no function in graspsim/ is over 60 lines and no module
+over 500, and the whole policy registry holds."""
 
 from __future__ import annotations
 
@@ -107,6 +109,200 @@ def test_import_graspsim_loads_neither_torch_nor_mujoco():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=REPO)
     assert json.loads(out.stdout) == []
+
+
+# ---- layers, circles, private names, module size ----------------------------------------------------------
+
+# graspsim's layers, lowest first: a module imports from its own layer or a lower one (module names, longest
+# prefix wins).  `commands` is the command layer: nothing below it imports it.
+LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
+    (
+        "base",
+        (
+            "graspsim.errors", "graspsim.paths", "graspsim.atomic", "graspsim.provenance", "graspsim.validate",
+            "graspsim.time_limit", "graspsim.records", "graspsim.feeding", "graspsim.progress",
+        ),
+    ),
+    (
+        "physics",
+        (
+            "graspsim.config", "graspsim.world", "graspsim.robots", "graspsim.scene", "graspsim.sensors",
+            "graspsim.grasp", "graspsim.rectangles", "graspsim.scoring", "graspsim.control",
+        ),
+    ),
+    (
+        "policies",
+        (
+            "graspsim", "graspsim.registry", "graspsim.policy", "graspsim.policy_folder", "graspsim.policy_check",
+            "graspsim.feed_check", "graspsim.map_adapter", "graspsim.published", "graspsim.checkpoint",
+            "graspsim.toolkit",
+        ),
+    ),
+    ("report", ("graspsim.report",)),
+    ("protocol", ("graspsim.protocol",)),
+    ("studies", ("graspsim.studies", "graspsim.dataset", "graspsim.training")),
+    ("commands", ("graspsim.commands", "graspsim.cli", "graspsim.__main__", "graspsim.pytest_plugin")),
+)
+MAX_MODULE_LINES = 500
+
+
+def _module_names() -> dict[str, Path]:
+    """Every module of graspsim/ and graspsim_policies/ by its dotted name (a package by its own name)."""
+    names = {}
+    for root in (GRASPSIM_DIR, POLICIES_DIR):
+        for path in sorted(root.rglob("*.py")):
+            parts = list(path.relative_to(REPO).with_suffix("").parts)
+            if parts[-1] == "__init__":
+                parts.pop()
+            names[".".join(parts)] = path
+    return names
+
+
+def _import_edges(names: dict[str, Path]) -> dict[str, set[tuple[str, int]]]:
+    """module -> {(imported module, line)}: every import at any depth, TYPE_CHECKING ones too; `from P import m`
+    is an import of the module P.m where m is one, and a relative import is resolved."""
+    edges: dict[str, set[tuple[str, int]]] = {}
+    for name, path in names.items():
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        found = edges.setdefault(name, set())
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                targets = [alias.name for alias in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:
+                    up = package.rsplit(".", node.level - 1)[0] if node.level > 1 else package
+                    base = f"{up}.{base}" if base else up
+                targets = [f"{base}.{a.name}" if f"{base}.{a.name}" in names else base for a in node.names]
+            else:
+                continue
+            for target in targets:
+                while target and target not in names:
+                    target = target.rpartition(".")[0]
+                if target and target != name:
+                    found.add((target, node.lineno))
+    return edges
+
+
+def _layer(module: str) -> int:
+    best, layer = -1, -1
+    for index, (_, prefixes) in enumerate(LAYERS):
+        for prefix in prefixes:
+            if (module == prefix or module.startswith(prefix + ".")) and len(prefix) > best:
+                best, layer = len(prefix), index
+    return layer
+
+
+def _circles(edges: dict[str, set[tuple[str, int]]]) -> list[list[str]]:
+    """The import graph's strongly connected components of more than one module (Tarjan's algorithm)."""
+    order: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    circles: list[list[str]] = []
+
+    def visit(module: str) -> None:
+        order[module] = low[module] = len(order)
+        stack.append(module)
+        for target, _ in edges.get(module, ()):
+            if target not in order:
+                visit(target)
+                low[module] = min(low[module], low[target])
+            elif target in stack:
+                low[module] = min(low[module], order[target])
+        if low[module] == order[module]:
+            component = []
+            while True:
+                member = stack.pop()
+                component.append(member)
+                if member == module:
+                    break
+            if len(component) > 1:
+                circles.append(sorted(component))
+
+    for module in sorted(edges):
+        if module not in order:
+            visit(module)
+    return circles
+
+
+def test_every_module_has_a_layer():
+    unplaced = [name for name in _module_names() if name.startswith("graspsim.") and _layer(name) < 0]
+    assert not unplaced, f"add these to LAYERS (and DESIGN's layout): {unplaced}"
+
+
+def test_imports_go_down_the_layers():
+    names = _module_names()
+    upward = [
+        f"{names[module].relative_to(REPO)}:{line} ({LAYERS[_layer(module)][0]}) imports {target} "
+        f"({LAYERS[_layer(target)][0]})"
+        for module, targets in _import_edges(names).items()
+        if _top(module) == "graspsim"
+        for target, line in sorted(targets)
+        if _top(target) == "graspsim" and _layer(target) > _layer(module)
+    ]
+    assert not upward, "\n".join(upward)
+
+
+def test_no_import_circle():
+    """Counting the imports inside functions and under TYPE_CHECKING: a circle that only a late import keeps
+    from failing is still one."""
+    circles = _circles(_import_edges(_module_names()))
+    assert not circles, "\n".join(" <-> ".join(c) for c in circles)
+
+
+def test_the_circle_finder_finds_a_circle():
+    edges = {"a": {("b", 1)}, "b": {("c", 1)}, "c": {("a", 1)}, "d": {("a", 1)}}
+    assert _circles(edges) == [["a", "b", "c"]]
+    assert _layer("graspsim.commands.run") == len(LAYERS) - 1 and _layer("graspsim.grasp") == 1
+
+
+def _private_uses(tree: ast.Module, own: str, names: dict[str, Path]) -> Iterator[tuple[int, str]]:
+    """(line, what) for each underscore name this module takes from another of ours: `from m import _x`, or
+    `m._x` where m is a module of ours it imported."""
+    modules: dict[str, str] = {}  # local name -> module
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module and _top(node.module) in ("graspsim", "graspsim_policies"):
+            for alias in node.names:
+                full = f"{node.module}.{alias.name}"
+                if full in names:
+                    modules[alias.asname or alias.name] = full
+                elif alias.name.startswith("_") and not alias.name.startswith("__") and node.module != own:
+                    yield node.lineno, f"from {node.module} import {alias.name}"
+        elif isinstance(node, ast.Import):
+            for alias in node.names:
+                if alias.asname and alias.name in names:
+                    modules[alias.asname] = alias.name
+    for node in ast.walk(tree):
+        if not (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id in modules):
+            continue
+        if node.attr.startswith("_") and not node.attr.startswith("__") and modules[node.value.id] != own:
+            yield node.lineno, f"{modules[node.value.id]}.{node.attr}"
+
+
+def test_no_module_uses_another_modules_underscore_names():
+    """A leading underscore means private: a name another module needs is public."""
+    names = _module_names()
+    offenders = [
+        f"{path.relative_to(REPO)}:{line} uses {what}"
+        for own, path in names.items()
+        for line, what in _private_uses(ast.parse(path.read_text()), own, names)
+    ]
+    assert not offenders, "\n".join(offenders)
+
+
+def test_the_private_name_finder_sees_both_forms():
+    tree = ast.parse("from graspsim.report.summary import _hidden\nfrom graspsim import cli\ncli._flag(1)\n")
+    uses = [what for _, what in _private_uses(tree, "graspsim.other", _module_names())]
+    assert uses == ["from graspsim.report.summary import _hidden", "graspsim.cli._flag"]
+
+
+def test_no_module_is_over_500_lines():
+    long = [
+        f"{path.relative_to(REPO)} is {n} lines"
+        for path in _module_names().values()
+        if (n := len(path.read_text().splitlines())) > MAX_MODULE_LINES
+    ]
+    assert not long, "\n".join(long)
 
 
 def test_no_function_in_graspsim_is_over_60_lines():
