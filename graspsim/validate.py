@@ -83,10 +83,11 @@ def or_none(check: Check) -> Check:
 
 
 def whole_number(least: int) -> Check:
-    """An int (never a bool) no smaller than least: seeds and indices (least 0), counts (least 1)."""
+    """An int (never a bool) no smaller than least: seeds and indices (least 0), counts (least 1).  A Python int
+    only, not any Integral (numpy's): what it passes is written to JSON as it is (a protocol's overrides)."""
 
     def check(value: Any) -> str | None:
-        if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        if isinstance(value, bool) or not isinstance(value, int):
             return "must be a whole number"
         return None if value >= least else f"must be at least {least}"
 

@@ -23,223 +23,53 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any
+from typing import TYPE_CHECKING, Any
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import ValidationError
 
-from graspsim.config import SECTIONS, AttemptConfig, validate_scene
-from graspsim.errors import SpecError, validation_spec_error
+from graspsim.config import SECTIONS, AttemptConfig
+from graspsim.errors import SpecError
 from graspsim.paths import PROTOCOLS_DIR, shipped_path
+from graspsim.protocol.protocol_schema import (
+    Blame,
+    PaperEntry,
+    PaperFigure,
+    Perturbations,
+    ProtocolFile,
+    build_config,
+    canonical,
+    checked_lights,
+    checked_perturbations,
+    paper_figures,
+    pydantic_error,
+)
 from graspsim.protocol.request import check_protocol_text
 from graspsim.registry import Paper
-from graspsim.scene.lights import LIGHT_LEVELS
-from graspsim.scene.objects.sets import MAX_OBJECTS, parse_toml, tidy_errors
-from graspsim.sensors.perturb import parse_perturbation
+from graspsim.scene.objects.sets import parse_toml, tidy_errors
+from graspsim.validate import Check, whole_number
 
 if TYPE_CHECKING:
     from graspsim.policy import PolicyRef
     from graspsim.protocol.request import RunRequest
 
-_SECTION_OF_CLASS = {cls.__name__: section for section, cls in SECTIONS.items()}
 TOP_LEVEL_OVERRIDES = ("seed", "attempts", "lights", "perturbation_sets")  # besides SECTION.FIELD
-Perturbations = tuple[tuple[str, float], ...]
-StrictCount = Annotated[int, Field(strict=True, ge=1)]
-MAX_SETS = 100  # a sweep's interference sets (HMISR's has 6): each is a run of every light level
+
+
+def _whole_number(least: int, wording: str) -> Check:
+    """validate.whole_number, refusing in the words protocol files have always used ("a whole number, at least 1")."""
+    check = whole_number(least)
+    return lambda value: None if check(value) is None else f"must be a whole number, {wording}"
+
+
+# the top-level overrides' checks (the file's own seed and attempts are the schema's: ProtocolFile)
+TOP_LEVEL_CHECKS: tuple[tuple[str, Check], ...] = (
+    ("seed", _whole_number(0, "zero or more")),
+    ("attempts", _whole_number(1, "at least 1")),
+)
 
 
 class ProtocolFileError(SpecError):
     """The protocol file itself is missing or unreadable (the command line names its flag for it)."""
-
-
-# ---- the file's schema: the top level and the paper's figures; the sections are the dataclasses' own -------------
-
-
-class PaperEntry(BaseModel):
-    """The paper a protocol reproduces, cited as its own text gives it (graspsim.registry.Paper)."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    title: str = Field(min_length=1, max_length=500)
-    authors: tuple[Annotated[str, Field(max_length=200)], ...] = Field(default=(), max_length=100)
-    venue: str = Field(default="", max_length=200)
-    year: Annotated[int, Field(strict=True, ge=1900, le=2100)] | None = None
-
-
-class PaperFigure(BaseModel):
-    """One figure of the paper: successes out of attempts, and where it was measured."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    successes: Annotated[int, Field(strict=True, ge=0)]
-    attempts: StrictCount
-    light: str | None = None  # the light level graspsim compares the figure with, where the paper names one
-    note: str = Field(default="", max_length=2000)  # how and where the paper measured it
-
-
-class ProtocolFile(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    name: str = Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
-    description: str = ""
-    paper: PaperEntry | None = None
-    paper_result: dict[str, Any] | None = None  # a PaperFigure, or tables of them per policy (and level)
-    seed: Annotated[int, Field(strict=True, ge=0)]
-    attempts: StrictCount
-    lights: tuple[str, ...] | None = Field(default=None, min_length=1)
-    perturbation_sets: tuple[tuple[str, ...], ...] | None = Field(default=None, min_length=1, max_length=MAX_SETS)
-    scene: dict[str, Any] = Field(default_factory=dict)
-    sensor: dict[str, Any] = Field(default_factory=dict)
-    execution: dict[str, Any] = Field(default_factory=dict)
-    scoring: dict[str, Any] = Field(default_factory=dict)
-
-
-def _model_at(loc: tuple[Any, ...]) -> type[BaseModel]:
-    return PaperEntry if loc[:1] == ("paper",) and len(loc) > 1 else ProtocolFile
-
-
-def _pydantic_error(
-    exc: ValidationError, source: str, prefix: str = "", model: type[BaseModel] | None = None
-) -> SpecError:
-    """The first problem pydantic found, named by file, dotted key and value (graspsim.errors)."""
-    return validation_spec_error(exc, source, (lambda loc: model) if model else _model_at, prefix)
-
-
-def _paper_result(raw: dict[str, Any] | None, source: str) -> dict[str, Any] | None:
-    """One figure, or tables of figures per policy and per level, each completed with its rate."""
-    return None if raw is None else _figures(raw, "paper_result", source, depth=0)
-
-
-def _figures(raw: Any, where: str, source: str, depth: int) -> dict[str, Any]:
-    shape = "a table: {successes, attempts}, or one such table per policy (and per level)"
-    if not isinstance(raw, dict) or not raw:
-        raise SpecError(source, where, raw, f"must be {shape}")
-    if "successes" in raw or "attempts" in raw:
-        return _figure(raw, where, source)
-    if depth == 2:
-        raise SpecError(source, where, raw, f"must be {shape}: two levels of tables at most")
-    return {str(key): _figures(value, f"{where}.{key}", source, depth + 1) for key, value in raw.items()}
-
-
-def _figure(raw: dict[str, Any], where: str, source: str) -> dict[str, Any]:
-    try:
-        figure = PaperFigure.model_validate(raw)
-    except ValidationError as exc:
-        raise _pydantic_error(exc, source, f"{where}.", PaperFigure) from None
-    if figure.successes > figure.attempts:
-        raise SpecError(source, f"{where}.successes", figure.successes, f"exceeds attempts ({figure.attempts})")
-    if figure.light is not None and figure.light not in LIGHT_LEVELS:
-        raise SpecError(
-            source, f"{where}.light", figure.light, f"unknown light level; known: {', '.join(LIGHT_LEVELS)}"
-        )
-    rate = round(figure.successes / figure.attempts, 4)
-    return {**figure.model_dump(), "rate": rate}
-
-
-# ---- values into config fields -------------------------------------------------------------------------------------
-
-
-def _lights(levels: Sequence[str], where: str, source: str) -> tuple[str, ...]:
-    for k, level in enumerate(levels):
-        if level not in LIGHT_LEVELS:
-            raise SpecError(source, f"{where}.{k}", level, f"unknown light level; known: {', '.join(LIGHT_LEVELS)}")
-        if list(levels).index(level) != k:
-            raise SpecError(source, f"{where}.{k}", level, "listed twice")
-    return tuple(levels)
-
-
-def _perturbation(item: Any, where: str, source: str) -> tuple[str, float]:
-    """ "name=value", "name" (the paper's strength) or [name, value] (as run.json writes it)."""
-    if isinstance(item, (list, tuple)) and len(item) == 2 and isinstance(item[0], str):
-        text = f"{item[0]}={item[1]}"
-    elif isinstance(item, str):
-        text = item
-    else:
-        raise SpecError(source, where, item, 'must be "name=value" (or "name" for the paper\'s strength)')
-    try:
-        return parse_perturbation(text, source)
-    except SpecError as exc:
-        raise SpecError(source, where, item, exc.reason) from None
-
-
-def _perturbations(items: Any, where: str, source: str) -> Perturbations:
-    if not isinstance(items, (list, tuple)):
-        raise SpecError(source, where, items, 'must be a list of "name=value" interferences')
-    return tuple(_perturbation(item, f"{where}.{k}", source) for k, item in enumerate(items))
-
-
-def _coerced(cls: type, name: str, value: Any, where: str, blame: _Blame) -> Any:
-    """A TOML value as the dataclass field holds it: lists to tuples, whole numbers to floats for float fields,
-    optional ones too (so 40 and 40.0 resolve, and hash, alike)."""
-    kind = next(f.type for f in dataclasses.fields(cls) if f.name == name)
-    if name == "perturbations":
-        return _perturbations(value, where, blame.source_of(where))
-    if name == "object_ids" and isinstance(value, (list, tuple)):
-        if len(value) > MAX_OBJECTS:
-            reason = f"lists {len(value):,} ids: an object set holds at most {MAX_OBJECTS:,} objects"
-            raise blame.error(where, value, reason)
-        return tuple(value)
-    if kind in ("float", "float | None") and isinstance(value, int) and not isinstance(value, bool):
-        try:
-            return float(value)
-        except OverflowError:
-            raise blame.error(where, value, "must be a number a float holds (at most about 1.8e308)") from None
-    return value
-
-
-@dataclass(frozen=True)
-class _Blame:
-    """Which source a refused field is reported against: the overrides' (a flag the user typed) or the file's."""
-
-    file_source: str
-    override_source: str = "overrides"
-    overridden: frozenset[str] = frozenset()
-
-    def source_of(self, where: str) -> str:
-        return self.override_source if where in self.overridden else self.file_source
-
-    def error(self, where: str, value: Any, reason: str) -> SpecError:
-        return SpecError(self.source_of(where), where, value, reason)
-
-    def restate(self, exc: SpecError) -> SpecError:
-        """A config dataclass's SpecError (source: its class name) with the dotted field; others unchanged."""
-        section = _SECTION_OF_CLASS.get(exc.source)
-        if section is not None:
-            return self.error(f"{section}.{exc.field}", exc.value, exc.reason)
-        if exc.source == "--objects":  # load_object_set's "no such set"
-            return self.error("scene.objects", exc.value, exc.reason)
-        return exc
-
-
-def _section(name: str, values: Mapping[str, Any], blame: _Blame) -> Any:
-    cls = SECTIONS[name]
-    known = [f.name for f in dataclasses.fields(cls)]
-    coerced = {}
-    for key, value in values.items():
-        where = f"{name}.{key}"
-        if key not in known:
-            guess = difflib.get_close_matches(key, known, n=1)
-            hint = f" (did you mean {guess[0]!r}?)" if guess else ""
-            raise blame.error(where, value, f"unknown field of {cls.__name__}{hint}; known: {', '.join(known)}")
-        coerced[key] = _coerced(cls, key, value, where, blame)
-    try:
-        return cls(**coerced)
-    except SpecError as exc:
-        raise blame.restate(exc) from None
-
-
-def _build_config(sections: Mapping[str, Mapping[str, Any]], blame: _Blame) -> AttemptConfig:
-    """The sections built into a config, checked as a whole and against its object set."""
-    try:
-        config = AttemptConfig(**{name: _section(name, sections.get(name, {}), blame) for name in SECTIONS})
-        validate_scene(config)
-    except SpecError as exc:
-        raise blame.restate(exc) from None
-    return config
-
-
-def _canonical(value: Any) -> Any:
-    """As JSON reads it back (tuples to lists), so resolved forms compare and hash as run.json holds them."""
-    return json.loads(json.dumps(value))
 
 
 # ---- the protocol ---------------------------------------------------------------------------------------------------
@@ -294,16 +124,16 @@ class Protocol:
                 scene = dataclasses.replace(scene, light=light)
             if perturbations is not None:
                 sensor = dataclasses.replace(
-                    sensor, perturbations=_perturbations(perturbations, "perturbations", self.source)
+                    sensor, perturbations=checked_perturbations(perturbations, "perturbations", self.source)
                 )
         except SpecError as exc:
-            raise _Blame(self.source).restate(exc) from None
+            raise Blame(self.source).restate(exc) from None
         return dataclasses.replace(self.base, scene=scene, sensor=sensor)
 
     def resolved(self) -> dict[str, Any]:
         """Every field, defaults included, as JSON holds it: what run.json and summary.json record."""
         paper = None if self.paper is None else {**dataclasses.asdict(self.paper), "citation": self.paper.citation()}
-        return _canonical(
+        return canonical(
             {
                 "name": self.name,
                 "description": self.description,
@@ -327,7 +157,7 @@ class Protocol:
         form = self.resolved()
         for section in ("scene", "sensor", "execution", "scoring"):
             form.pop(section)
-        form.update(_canonical(config_identity(self.config())))
+        form.update(canonical(config_identity(self.config())))
         text = json.dumps(form, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()
 
@@ -338,7 +168,7 @@ class Protocol:
             "name": resolved.pop("name"),
             "file": None if self.path is None else shipped_path(self.path),
             "sha256": self.sha256,
-            "overrides": _canonical(dict(self.overrides)),
+            "overrides": canonical(dict(self.overrides)),
             **resolved,
         }
 
@@ -364,7 +194,7 @@ class Protocol:
             return self._overridden(overrides, source)
 
     def _overridden(self, overrides: Mapping[str, Any], source: str) -> Protocol:
-        blame = _Blame(self.source, source, frozenset(overrides))
+        blame = Blame(self.source, source, frozenset(overrides))
         sections: dict[str, dict[str, Any]] = {name: {} for name in SECTIONS}
         top = {key: overrides[key] for key in TOP_LEVEL_OVERRIDES if key in overrides}
         for key, value in overrides.items():
@@ -378,27 +208,29 @@ class Protocol:
         return _assemble(self, sections, top, blame)
 
 
-def _assemble(protocol: Protocol, changed: dict[str, dict[str, Any]], top: dict[str, Any], blame: _Blame) -> Protocol:
+def _assemble(protocol: Protocol, changed: dict[str, dict[str, Any]], top: dict[str, Any], blame: Blame) -> Protocol:
     """A protocol with `changed` config fields and `top` top-level fields laid over `protocol`."""
     given_lights = protocol.given_lights
     if "lights" in top:
-        given_lights = _lights(_listed(top["lights"], "lights", blame), "lights", blame.override_source)
+        given_lights = checked_lights(_listed(top["lights"], "lights", blame), "lights", blame.override_source)
     sets = protocol.given_perturbation_sets
     if "perturbation_sets" in top:
         listed = _listed(top["perturbation_sets"], "perturbation_sets", blame)
-        sets = tuple(_perturbations(s, f"perturbation_sets.{k}", blame.override_source) for k, s in enumerate(listed))
+        sets = tuple(
+            checked_perturbations(s, f"perturbation_sets.{k}", blame.override_source) for k, s in enumerate(listed)
+        )
     light_given = protocol.scene_light_given or "light" in changed["scene"]
     sections = {
-        name: {**_canonical(dataclasses.asdict(getattr(protocol.base, name))), **changed[name]} for name in SECTIONS
+        name: {**canonical(dataclasses.asdict(getattr(protocol.base, name))), **changed[name]} for name in SECTIONS
     }
     if not light_given and given_lights:
         sections["scene"]["light"] = given_lights[0]
-    for key, check in (("seed", _non_negative_int), ("attempts", _positive_int)):
+    for key, check in TOP_LEVEL_CHECKS:
         if key in top and (reason := check(top[key])):
             raise blame.error(key, top[key], reason)
     return dataclasses.replace(
         protocol,
-        base=_build_config(sections, blame),
+        base=build_config(sections, blame),
         seed=int(top.get("seed", protocol.seed)),
         attempts=int(top.get("attempts", protocol.attempts)),
         given_lights=given_lights,
@@ -412,20 +244,10 @@ def _dotted(sections: dict[str, dict[str, Any]]) -> dict[str, Any]:
     return {f"{section}.{name}": value for section, values in sections.items() for name, value in values.items()}
 
 
-def _listed(value: Any, where: str, blame: _Blame) -> Sequence[Any]:
+def _listed(value: Any, where: str, blame: Blame) -> Sequence[Any]:
     if not isinstance(value, (list, tuple)) or not value:
         raise blame.error(where, value, "must be a non-empty list")
     return value
-
-
-def _non_negative_int(value: Any) -> str | None:
-    ok = isinstance(value, int) and not isinstance(value, bool) and value >= 0
-    return None if ok else "must be a whole number, zero or more"
-
-
-def _positive_int(value: Any) -> str | None:
-    ok = isinstance(value, int) and not isinstance(value, bool) and value >= 1
-    return None if ok else "must be a whole number, at least 1"
 
 
 # ---- loading ---------------------------------------------------------------------------------------------------------
@@ -493,13 +315,13 @@ def _load_protocol(path: str | Path, flag: str | None) -> Protocol:
     try:
         parsed = ProtocolFile.model_validate(raw)
     except ValidationError as exc:
-        raise _pydantic_error(exc, source) from None
+        raise pydantic_error(exc, source) from None
     check_protocol_text({"name": parsed.name, "description": parsed.description, "file": source})
-    lights = None if parsed.lights is None else _lights(parsed.lights, "lights", source)
+    lights = None if parsed.lights is None else checked_lights(parsed.lights, "lights", source)
     sets = None
     if parsed.perturbation_sets is not None:
         sets = tuple(
-            _perturbations(s, f"perturbation_sets.{k}", source) for k, s in enumerate(parsed.perturbation_sets)
+            checked_perturbations(s, f"perturbation_sets.{k}", source) for k, s in enumerate(parsed.perturbation_sets)
         )
     sections = {name: dict(getattr(parsed, name)) for name in SECTIONS}
     sections["scene"] = _objects_beside(sections["scene"], path.parent)
@@ -511,10 +333,10 @@ def _load_protocol(path: str | Path, flag: str | None) -> Protocol:
         name=parsed.name,
         description=parsed.description,
         paper=paper,
-        paper_result_table=_paper_result(parsed.paper_result, source),
+        paper_result_table=paper_figures(parsed.paper_result, source),
         seed=parsed.seed,
         attempts=parsed.attempts,
-        base=_build_config(sections, _Blame(source)),
+        base=build_config(sections, Blame(source)),
         given_lights=lights,
         given_perturbation_sets=sets,
         scene_light_given=light_given,
