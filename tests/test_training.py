@@ -35,6 +35,7 @@ from graspsim.training.samples import (
     collate,
     training_batch,
     validation_batches,
+    window_observation,
 )
 from graspsim.training.trainer import TrainingRun, TrainSettings, load_checkpoint, train
 
@@ -115,7 +116,7 @@ def _observation_centre(source: SampleSource, position: int, maps: np.ndarray) -
     from graspsim.map_adapter import table_crop
 
     win = source.window(position)
-    crop = table_crop(source._observation(win, None, win.depth, None, "normal"), source.spec.size)
+    crop = table_crop(window_observation(win, None, win.depth, None, "normal"), source.spec.size)
     g = decode_maps(*maps, k=1)[0]
     return crop.to_observation(g.row, g.col)
 
@@ -163,7 +164,7 @@ def test_augmented_targets_decode_to_the_moved_label(dataset_dir: Path) -> None:
         win = source.window(position)
         sample = source.make_sample(win, "normal", np.random.default_rng(seed), (seed,))
         angle, zoom, shift, _ = augmentation.draw(np.random.default_rng(seed))
-        crop = table_crop(source._observation(win, None, win.depth, None, "normal"), 300)
+        crop = table_crop(window_observation(win, None, win.depth, None, "normal"), 300)
         centre = (crop.u0 + 0.5 * (crop.side - 1), crop.v0 + 0.5 * (crop.side - 1))
         matrix = affine_about(centre, angle, zoom, (shift[0] * crop.scale, shift[1] * crop.scale))
         expected = matrix[:, :2] @ np.array([label.u, label.v]) + matrix[:, 2]
@@ -423,7 +424,7 @@ def test_drgnet_learns_only_its_targets_grasps_in_clutter(tmp_path: Path) -> Non
     win = run.train.window(0)
     assert len(win.positives) == 1 and win.positives[0].u + win.origin[0] == pytest.approx(110.0)
     quality = run.train.sample(0, None)["maps"][0]
-    crop = table_crop(run.train._observation(win, None, win.depth, None, "normal"), 300)
+    crop = table_crop(window_observation(win, None, win.depth, None, "normal"), 300)
     instances = crop.cut(win.mask.astype(np.uint16), cv2.INTER_NEAREST)
     assert quality.sum() > 50 and (instances[quality > 0] == 2).mean() >= 0.95  # on the target, none on its neighbour
 

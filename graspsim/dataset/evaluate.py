@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from graspsim.config import AttemptConfig
-from graspsim.dataset.store import Dataset, grasp_rectangle
+from graspsim.dataset.store import Dataset, positive_rectangles
 from graspsim.errors import SpecError
 from graspsim.grasp import coerce_prediction, validate_prediction
 from graspsim.policy import policy_needs
@@ -165,16 +165,6 @@ class ObservationBuilder:
         }
 
 
-def positive_rectangles(labels: dict[str, Any], family: str | None = None) -> list[GraspRectangle]:
-    """The scene's positive rectangles; for a class-asking attempt only those on objects of that class."""
-    families = {o["object_id"]: o["family"] for o in labels["objects"]}
-    return [
-        grasp_rectangle(g)
-        for g in labels["grasps"]
-        if g["success"] and (family is None or families.get(g["object_id"]) == family)
-    ]
-
-
 def top_rectangle(policy: Any, obs: Observation) -> GraspRectangle:
     """The policy's top-1 prediction as a rectangle; raises whatever the policy or its output gets wrong."""
     prediction = coerce_prediction(policy.predict(obs))
@@ -192,7 +182,9 @@ def judge_scene(policy: Any, obs: Observation, positives: Sequence[GraspRectangl
     return Verdict(scene, level, matches(rectangle, positives, ANGLE_TOLERANCE_DEG, IOU_THRESHOLD))
 
 
-def _cell(split: str, light: str, verdicts: Iterable[Verdict]) -> CellResult:
+def cell_result(split: str, light: str, verdicts: Iterable[Verdict]) -> CellResult:
+    """One split under one light level counted from its scenes' verdicts: correct among the scored, failures
+    among them, and the unscored (no positive label) apart, so a fault of the data never counts as a miss."""
     verdicts = list(verdicts)
     scored = [v for v in verdicts if v.correct is not None]
     errors = Counter(" ".join(v.error.split())[:200] for v in scored if v.error is not None)
@@ -235,7 +227,7 @@ def evaluate_policy(
     verdicts: dict[tuple[int, str], Verdict] = {}
     for scene in scenes:
         labels = dataset.labels(scene)
-        positives = positive_rectangles(labels, build.requested_class(labels))
+        positives = positive_rectangles(labels, family=build.requested_class(labels))
         for level in lights:
             if positives:
                 verdict = judge_scene(policy, build(scene, labels, level), positives, scene)
@@ -245,7 +237,9 @@ def evaluate_policy(
             if progress is not None:
                 progress(verdict)
     return [
-        _cell(split, level, (verdicts[scene, level] for scene in chosen[split])) for split in splits for level in lights
+        cell_result(split, level, (verdicts[scene, level] for scene in chosen[split]))
+        for split in splits
+        for level in lights
     ]
 
 
@@ -293,10 +287,10 @@ __all__ = [
     "CellResult",
     "ObservationBuilder",
     "Verdict",
+    "cell_result",
     "evaluate_policy",
     "format_table",
     "judge_scene",
-    "positive_rectangles",
     "result_json",
     "top_rectangle",
     "total_predictions",

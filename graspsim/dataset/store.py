@@ -14,7 +14,7 @@ the file, the field and the value.
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable
 from contextlib import AbstractContextManager
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,6 +37,7 @@ SPLIT_KINDS = ("image", "object")
 # for training: scenes in the train part of both splits, so that both test parts stay unseen
 TRAIN_SPLITS = (*SPLIT_KINDS, "both")
 SPLIT_PARTS = ("train", "test")
+GraspFilter = Callable[[dict[str, Any], dict[str, Any]], bool]  # (grasp label, scene labels) -> kept
 _HINT = "the scenes written before are kept: run the same command again to resume"
 
 
@@ -199,22 +200,33 @@ def rectangles(labels: dict[str, Any], positive: bool | None = True) -> list[Gra
     return [grasp_rectangle(g) for g in labels["grasps"] if positive is None or bool(g["success"]) == positive]
 
 
-def iter_grasps(dataset: Dataset, scenes: Sequence[int]) -> Iterator[tuple[int, dict[str, Any]]]:
-    for index in scenes:
-        for grasp in dataset.labels(index)["grasps"]:
-            yield index, grasp
+def positive_rectangles(
+    labels: dict[str, Any], grasp_filter: GraspFilter | None = None, family: str | None = None
+) -> list[GraspRectangle]:
+    """The scene's successful grasps' rectangles (observation pixels): for a class-asking attempt (`family`)
+    only those on objects of that class, and only those `grasp_filter` keeps (all: None).  Training draws its
+    targets from these and offline evaluation scores against them, so both read the same positives."""
+    families = {o["object_id"]: o["family"] for o in labels["objects"]} if family is not None else {}
+    return [
+        grasp_rectangle(g)
+        for g in labels["grasps"]
+        if bool(g["success"])
+        and (family is None or families.get(g["object_id"]) == family)
+        and (grasp_filter is None or grasp_filter(g, labels))
+    ]
 
 
 __all__ = [
     "DEPTH_UNIT_M",
     "FORMAT",
     "Dataset",
+    "GraspFilter",
     "completed_scenes",
     "decode_depth",
     "encode_depth",
     "grasp_rectangle",
     "held",
-    "iter_grasps",
+    "positive_rectangles",
     "rectangles",
     "scene_dir",
     "write_json",

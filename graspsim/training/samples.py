@@ -46,7 +46,7 @@ WINDOW_MARGIN = 0.3  # of the crop's side, each way: room for a full-circle turn
 BATCH_TENSORS = ("x", "maps", "height", "mask", "reference")  # stacked into tensors; the rest stay lists
 MAX_REDRAWS = 8  # augmentation draws tried for a sample the recipe's input_fn refuses, before none at all
 
-GraspFilter = Callable[[dict[str, Any], dict[str, Any]], bool]  # (grasp label, scene labels) -> learnt
+GraspFilter = store.GraspFilter  # (grasp label, scene labels) -> learnt
 
 
 class UnusableSampleError(Exception):
@@ -114,15 +114,6 @@ def window_box(shape: tuple[int, int], workspace_px: Sequence[float], margin: fl
     )
 
 
-def positive_rectangles(labels: dict[str, Any], grasp_filter: GraspFilter | None = None) -> list[GraspRectangle]:
-    """The scene's successful grasps' rectangles (observation pixels) that `grasp_filter` keeps (all: None)."""
-    return [
-        store.grasp_rectangle(g)
-        for g in labels["grasps"]
-        if bool(g["success"]) and (grasp_filter is None or grasp_filter(g, labels))
-    ]
-
-
 def load_window(
     dataset: store.Dataset,
     index: int,
@@ -149,8 +140,24 @@ def load_window(
         K=K,
         T_world_cam=np.array(labels["camera"]["T_world_cam"], dtype=np.float64),
         workspace_px=[u_min - u0, v_min - v0, u_max - u0, v_max - v0],
-        positives=[_shift_rect(r, -u0, -v0) for r in positive_rectangles(labels, grasp_filter)],
+        positives=[_shift_rect(r, -u0, -v0) for r in store.positive_rectangles(labels, grasp_filter)],
         labels=labels,
+    )
+
+
+def window_observation(
+    win: SceneWindow, rgb: np.ndarray | None, depth: np.ndarray, mask: np.ndarray | None, level: str
+) -> Observation:
+    """The window as an observation (after augmentation K is the window's, only approximately the warped
+    image's: nothing the map networks read)."""
+    return Observation(
+        rgb=rgb,
+        depth=depth,
+        K=win.K,
+        T_world_cam=win.T_world_cam,
+        light=Light(level, 1.0),
+        mask=None if mask is None else mask.astype(np.int32),
+        meta={"workspace_px": list(win.workspace_px)},
     )
 
 
@@ -261,7 +268,7 @@ class SampleSource:
         self, win: SceneWindow, level: str, rng: np.random.Generator | None, noise_root: tuple[int, ...]
     ) -> dict[str, Any]:
         spec = self.spec
-        crop = table_crop(self._observation(win, None, win.depth, None, level), spec.size)
+        crop = table_crop(window_observation(win, None, win.depth, None, level), spec.size)
         angle, zoom, shift, perturb = self.augmentation.draw(rng) if rng is not None else (0.0, 1.0, (0.0, 0.0), ())
         centre = (crop.u0 + 0.5 * (crop.side - 1), crop.v0 + 0.5 * (crop.side - 1))
         matrix = affine_about(centre, angle, zoom, (shift[0] * crop.scale, shift[1] * crop.scale))
@@ -279,7 +286,7 @@ class SampleSource:
         def network_input(light: str) -> np.ndarray:
             rgb = warp(win.rgb[light], cv2.INTER_LINEAR) if spec.reads_rgb else None
             rgb_p, depth_p = perturbed(rgb, depth, perturb, noise_root)
-            obs = self._observation(win, rgb_p, depth_p, mask, light)
+            obs = window_observation(win, rgb_p, depth_p, mask, light)
             return self._input(obs, crop, context)
 
         sample: dict[str, Any] = {"x": network_input(level), "light": level}
@@ -296,22 +303,6 @@ class SampleSource:
         if rng is not None and spec.focus_side is not None and spec.focus_side < spec.size:
             return focus_window(sample, net_rects, spec.focus_side, rng)
         return sample
-
-    @staticmethod
-    def _observation(
-        win: SceneWindow, rgb: np.ndarray | None, depth: np.ndarray, mask: np.ndarray | None, level: str
-    ) -> Observation:
-        """The window as an observation (after augmentation K is the window's, only approximately the warped
-        image's: nothing the map networks read)."""
-        return Observation(
-            rgb=rgb,
-            depth=depth,
-            K=win.K,
-            T_world_cam=win.T_world_cam,
-            light=Light(level, 1.0),
-            mask=None if mask is None else mask.astype(np.int32),
-            meta={"workspace_px": list(win.workspace_px)},
-        )
 
     def _input(self, obs: Observation, crop: Crop, context: dict[str, Any]) -> np.ndarray:
         """The network input as at inference: recipe.input_fn, else the map adapter's prepare_input (whose
