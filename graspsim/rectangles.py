@@ -1,4 +1,4 @@
-"""The Cornell rectangle metric: grasp rectangles, their rotated IoU, and top-1 rectangle accuracy.
+"""The Cornell rectangle metric: grasp rectangles, their rotated IoU, and whether a top-1 prediction matches.
 
 A grasp is an oriented rectangle in the image (Jiang, Moseson, Saxena: "Efficient Grasping from RGBD Images:
 Learning using a new Rectangle Representation", ICRA 2011): its centre, the direction the jaws close along,
@@ -13,7 +13,8 @@ Conventions are graspsim's GraspPrediction's: pixels, `angle` in (-pi/2, pi/2] f
 image y, `width` along the closing direction.  GG-CNN's reference code measures its angle the other way (towards
 image -y), so its angles are the negatives of these.  The IoU here is the exact polygon overlap (OpenCV's
 rotated-rectangle intersection), where GG-CNN's code counts rasterised pixels: the two differ by the pixels
-the edges cut through.  The module is pure: no files, no rendering.
+the edges cut through.  The module is pure: no files, no rendering.  Counting the matches over a dataset's
+scenes (accuracy, its interval, failures) is graspsim.dataset.evaluate's.
 """
 
 from __future__ import annotations
@@ -26,16 +27,13 @@ import cv2
 import numpy as np
 
 from graspsim.grasp import GraspPrediction, wrap_angle
-from graspsim.report.summary import wilson_interval
 
 __all__ = [
     "ANGLE_TOLERANCE_DEG",
     "IOU_THRESHOLD",
     "GraspRectangle",
-    "RectangleAccuracy",
     "angle_difference",
     "matches",
-    "rectangle_accuracy",
     "rectangle_iou",
 ]
 
@@ -175,40 +173,3 @@ def matches(
         angle_difference(pred.angle, label.angle) <= tolerance and rectangle_iou(pred, label) > iou_threshold
         for label in labels
     )
-
-
-@dataclass(frozen=True)
-class RectangleAccuracy:
-    """Top-1 rectangle accuracy over a set of images, with its Wilson 95 % interval (the same interval as the
-    physical success rates, so offline and physical figures are read alike); `per_image` keeps which were
-    correct, so a caller can group them (by object, by light) without scoring again."""
-
-    correct: int
-    total: int
-    ci95: tuple[float, float]
-    per_image: tuple[bool, ...]
-
-    @property
-    def rate(self) -> float:
-        return self.correct / self.total
-
-
-def rectangle_accuracy(
-    per_image: Sequence[tuple[GraspRectangle, Sequence[GraspRectangle]]],
-    angle_tolerance_deg: float = ANGLE_TOLERANCE_DEG,
-    iou_threshold: float = IOU_THRESHOLD,
-) -> RectangleAccuracy:
-    """Accuracy of one top-1 prediction per image against that image's positive labels.
-
-    An image without a positive label is an error naming its index: counting it as a miss would lower the
-    accuracy for a fault of the data, and skipping it would hide that fault.
-    """
-    if not per_image:
-        raise ValueError("no images to score: the accuracy of an empty set is undefined")
-    results = []
-    for index, (pred, labels) in enumerate(per_image):
-        if not labels:
-            raise ValueError(f"image {index} has no positive label rectangle: it cannot be scored")
-        results.append(matches(pred, labels, angle_tolerance_deg, iou_threshold))
-    correct = sum(results)
-    return RectangleAccuracy(correct, len(results), wilson_interval(correct, len(results)), tuple(results))

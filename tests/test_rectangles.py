@@ -1,6 +1,6 @@
 """The Cornell rectangle metric against cases computed by hand: IoU of known overlaps, the angle taken modulo
 180 degrees (across +-90 too), the criterion at both of its edges, corners read back, and the accuracy's
-interval."""
+interval as graspsim.dataset.evaluate counts it."""
 
 from __future__ import annotations
 
@@ -9,15 +9,9 @@ import math
 import numpy as np
 import pytest
 
+from graspsim.dataset.evaluate import CellResult, Verdict, cell_result
 from graspsim.grasp import GraspPrediction
-from graspsim.rectangles import (
-    GraspRectangle,
-    RectangleAccuracy,
-    angle_difference,
-    matches,
-    rectangle_accuracy,
-    rectangle_iou,
-)
+from graspsim.rectangles import GraspRectangle, angle_difference, matches, rectangle_iou
 
 DEG = math.pi / 180
 
@@ -217,7 +211,16 @@ def test_any_one_label_is_enough_but_angle_and_iou_must_hold_for_the_same_one():
     assert matches(pred, [turned_on_top, aligned_far, shifted(pred, 5.0)])
 
 
-# --- accuracy ---
+# --- accuracy, as graspsim.dataset.evaluate counts the matches ---
+
+
+def counted(per_image: list[tuple[GraspRectangle, list[GraspRectangle]]]) -> CellResult:
+    """The images' top-1 predictions judged and counted as evaluate_policy does (no positive label: unscored)."""
+    verdicts = [
+        Verdict(index, "normal", matches(pred, labels) if labels else None)
+        for index, (pred, labels) in enumerate(per_image)
+    ]
+    return cell_result("image", "normal", verdicts)
 
 
 def test_accuracy_and_its_wilson_interval_on_a_small_set():
@@ -228,17 +231,16 @@ def test_accuracy_and_its_wilson_interval_on_a_small_set():
         (rect(angle_deg=-20), [rect(u=500.0), label]),
         (rect(angle_deg=45), [label]),  # 45 degrees off: wrong
     ]
-    result = rectangle_accuracy(per_image)
-    assert isinstance(result, RectangleAccuracy)
-    assert (result.correct, result.total, result.rate) == (3, 4, 0.75)
-    assert result.per_image == (True, True, True, False)
+    assert [matches(pred, labels) for pred, labels in per_image] == [True, True, True, False]
+    result = counted(per_image)
+    assert (result.correct, result.scenes, result.accuracy) == (3, 4, 0.75)
     assert result.ci95 == pytest.approx((0.3006, 0.9544), abs=1e-4)  # Wilson score interval for 3 of 4
 
 
 def test_accuracy_thresholds_are_passed_through():
-    per_image = [(rect(angle_deg=45), [rect()])]
-    assert rectangle_accuracy(per_image).correct == 0
-    assert rectangle_accuracy(per_image, angle_tolerance_deg=50.0).correct == 1
+    assert not matches(rect(angle_deg=45), [rect()])
+    assert matches(rect(angle_deg=45), [rect()], angle_tolerance_deg=50.0)
+    assert not matches(rect(), [shifted(rect(), 10.0)], iou_threshold=0.7)  # IoU 0.6
 
 
 # --- bad input ---
@@ -285,8 +287,8 @@ def test_bad_matching_input_is_refused():
         matches(rect(), [rect()], iou_threshold=1.5)
 
 
-def test_an_image_without_a_positive_label_is_named():
-    with pytest.raises(ValueError, match="image 1 has no positive label"):
-        rectangle_accuracy([(rect(), [rect()]), (rect(), [])])
-    with pytest.raises(ValueError, match="no images"):
-        rectangle_accuracy([])
+def test_an_image_without_a_positive_label_is_counted_apart():
+    result = counted([(rect(), [rect()]), (rect(), [])])
+    assert (result.correct, result.scenes, result.unscored) == (1, 1, 1)
+    empty = counted([])
+    assert (empty.accuracy, empty.ci95) == (None, (0.0, 1.0))  # the accuracy of no image is undefined
