@@ -23,7 +23,7 @@ from functools import cached_property
 from typing import TYPE_CHECKING, Any, Literal, get_args
 
 from graspsim.errors import SpecError
-from graspsim.scene.layout import DEFAULT_TARGET_RULE, TargetRule, parse_target_rule
+from graspsim.scene.target_rule import DEFAULT_TARGET_RULE, TargetRule, parse_target_rule
 from graspsim.validate import (
     Check,
     at_least,

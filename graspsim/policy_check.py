@@ -27,7 +27,7 @@ from graspsim.config import AttemptConfig
 from graspsim.errors import PolicyError
 from graspsim.grasp import GraspPrediction, describe_return
 from graspsim.policy import KIND_OF_CHANNELS, policy_inputs, policy_needs
-from graspsim.scene.layout import target_class
+from graspsim.scene.target_rule import target_class
 from graspsim.sensors.camera import CameraSpec, get_camera
 from graspsim.sensors.observation import Light, Observation, carries_rgb
 from graspsim.world import DESK_TOP_Z, FIXED_CAMERA_POS, WRIST_OBSERVATION_CAMERA_POS, work_area_px

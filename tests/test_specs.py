@@ -25,8 +25,8 @@ from graspsim.config import (
     validate_scene,
 )
 from graspsim.errors import SpecError
-from graspsim.scene.layout import TargetRule, parse_target_rule, target_class
 from graspsim.scene.objects import load_object_set
+from graspsim.scene.target_rule import TargetRule, parse_target_rule, target_class
 
 MISSPELLED_SET = 'name = "typo"\n[[objects]]\nid = "a"\nfamilly = "box"\nparams = { x = 0.02, y = 0.02, z = 0.02 }\n'
 

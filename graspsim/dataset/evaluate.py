@@ -30,7 +30,7 @@ from graspsim.grasp import coerce_prediction, validate_prediction
 from graspsim.policy import policy_needs
 from graspsim.rectangles import ANGLE_TOLERANCE_DEG, IOU_THRESHOLD, GraspRectangle, matches
 from graspsim.report.summary import wilson_interval
-from graspsim.scene.layout import target_class
+from graspsim.scene.target_rule import target_class
 from graspsim.sensors.observation import Light, Observation, carries_rgb
 
 SPLIT_LABELS = {"image": "image-wise", "object": "object-wise"}

@@ -29,7 +29,7 @@ from graspsim.control.execute import Executor
 from graspsim.control.ik import IKSolver
 from graspsim.control.phases import Phase
 from graspsim.protocol.seeds import attempt_rng, policy_seed, push_rng, replan_streams, sensor_streams
-from graspsim.scene.layout import target_class
+from graspsim.scene.target_rule import target_class
 from graspsim.scene.scene import Placement, Scene
 from graspsim.sensors.camera import Frames, RGBDCamera, camera_pose_opencv
 from graspsim.sensors.observation import Light, Observation, carries_rgb

@@ -8,24 +8,23 @@ With `together` (SceneConfig.class_touching: the target class's objects), those 
 by side as one group, footprint against footprint with a gap of 0-TOUCH_GAP_MAX_M, so they settle touching,
 as the bottles of the DrGNet paper's experiment 2 stand; the others then take spots 5 mm clear of every
 placed footprint (outlines, not circles, so they fit beside the group instead of landing on it).
-The target is then picked by a rule: nearest the image centre, topmost, or of a named family.
+The target is then picked by a rule (graspsim/scene/target_rule.py): nearest the image centre, topmost, or of a
+named family.
 """
 
 from __future__ import annotations
 
-import re
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
-from graspsim.errors import SpecError
+from graspsim.scene.target_rule import TargetRule, as_target_rule
 from graspsim.world import CLUTTER_AREA_XY, OBJECT_AREA_XY
 
 if TYPE_CHECKING:
     from graspsim.scene.objects import ObjectSpec
-    from graspsim.scene.scene import Scene
 
 _TRIES = 40
 DROP_Z_M = 0.002  # a dropped object's lowest point above the desk
@@ -198,67 +197,22 @@ def with_two_of_class(rng: np.random.Generator, chosen: np.ndarray, of_class: Se
     return chosen
 
 
-DEFAULT_TARGET_RULE = "nearest_centre"
-TargetKind = Literal["nearest_centre", "topmost", "class"]
-_FAMILY_NAME = re.compile(r"^[a-z0-9_]+$")
+class SettledScene(Protocol):
+    """What choose_target reads of a settled scene (graspsim.scene.scene.Scene), named here so that the layout,
+    which the scene builds with, needs nothing of the scene module."""
+
+    objects: Sequence[ObjectSpec]
+
+    def on_table(self, k: int) -> bool: ...
+
+    def world_vertices(self, k: int) -> np.ndarray: ...
+
+    def com(self, k: int) -> np.ndarray: ...
 
 
-@dataclass(frozen=True)
-class TargetRule:
-    """How a clutter attempt picks its target, parsed once from its text form (`SceneConfig.target_rule`).
-
-    `nearest_centre` and `topmost` pick among whatever settled; `class` (written `class:FAMILY`) asks for an
-    object of one family, so the pile is drawn to hold one and the policy is told the family.
-    """
-
-    kind: TargetKind
-    family: str | None = None
-
-    def __str__(self) -> str:
-        return f"class:{self.family}" if self.kind == "class" else self.kind
-
-    def members(self, objects: Sequence[ObjectSpec], set_name: str) -> list[int]:
-        """Indices of the set's objects this rule can pick: all, or those of the family (an error if none)."""
-        if self.family is None:
-            return list(range(len(objects)))
-        found = [k for k, o in enumerate(objects) if o.family == self.family]
-        if not found:
-            families = ", ".join(sorted({o.family for o in objects}))
-            raise SpecError(
-                "SceneConfig",
-                "target_rule",
-                str(self),
-                f"object set {set_name!r} has no object of family {self.family!r}; its families: {families}",
-            )
-        return found
-
-
-def parse_target_rule(text: object, source: str = "SceneConfig", field: str = "target_rule") -> TargetRule:
-    """`nearest_centre`, `topmost` or `class:FAMILY`; anything else is a SpecError naming the field and text."""
-    if not isinstance(text, str):
-        raise SpecError(source, field, text, "must be a string: nearest_centre, topmost or class:FAMILY")
-    kind, colon, family = text.partition(":")
-    if kind in ("nearest_centre", "topmost") and not colon:
-        return TargetRule(kind)  # type: ignore[arg-type]
-    if kind == "class" and colon:
-        if not _FAMILY_NAME.match(family):
-            raise SpecError(source, field, text, "class:FAMILY needs a family name (lower case), e.g. class:box")
-        return TargetRule("class", family)
-    raise SpecError(source, field, text, "unknown target rule; known: nearest_centre, topmost, class:FAMILY")
-
-
-def _as_rule(rule: TargetRule | str) -> TargetRule:
-    return rule if isinstance(rule, TargetRule) else parse_target_rule(rule)
-
-
-def target_class(rule: TargetRule | str) -> str | None:
-    """The family a `class:FAMILY` target rule asks for (None for the other rules)."""
-    return _as_rule(rule).family
-
-
-def choose_target(scene: Scene, rule: TargetRule | str, candidates: list[int]) -> int:
+def choose_target(scene: SettledScene, rule: TargetRule | str, candidates: list[int]) -> int:
     """The object an attempt is about, among those that stayed on the table after settling."""
-    rule = _as_rule(rule)
+    rule = as_target_rule(rule)
     on_table = [k for k in candidates if scene.on_table(k)] or candidates
     if rule.kind == "topmost":
         return max(on_table, key=lambda k: float(scene.world_vertices(k)[:, 2].max()))

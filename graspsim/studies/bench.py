@@ -44,7 +44,7 @@ from graspsim.grasp import GraspPose
 from graspsim.policy import PolicyRef, load_policy
 from graspsim.protocol.attempt import run_attempt
 from graspsim.protocol.rig import Rig
-from graspsim.scene.layout import DEFAULT_TARGET_RULE
+from graspsim.scene.target_rule import DEFAULT_TARGET_RULE
 from graspsim.scene.scene import Scene
 from graspsim.scene.tabletop import object_name
 

@@ -1,4 +1,4 @@
-"""Object families: parametric generators, one module each, in one registry.
+"""Object families: parametric generators, one module each, in one registry (registry.py).
 
 A family declares its parameters with ranges (metres unless named otherwise), its RLGD category, and a
 build function returning a Geometry resting on z = 0.  `draw(rng)` samples parameters uniformly in range;
@@ -7,90 +7,32 @@ build function returning a Geometry resting on z = 0.  `draw(rng)` samples param
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Any
+# every family registers itself on import, in this order (FAMILIES keeps it: object sets and ids depend on it)
+from graspsim.scene.objects.families import (  # noqa: F401
+    apple,
+    banana,
+    blob,
+    bottle,
+    bowl,
+    box,
+    capsule,
+    comb,
+    cylinder,
+    doll,
+    ellipsoid,
+    knife,
+    mango,
+    mug,
+    orange,
+    peeler,
+    pen,
+    rubiks_cube,
+    screwdriver,
+    sphere,
+    tape_measure,
+    tape_roll,
+    umbrella,
+)
+from graspsim.scene.objects.families.registry import FAMILIES, Family, get_family, register
 
-import numpy as np
-
-from graspsim.errors import SpecError
-from graspsim.scene.objects.geometry import Geometry
-
-
-@dataclass(frozen=True)
-class Family:
-    name: str
-    category: str  # primitive | daily | fruit | tool | other | blob
-    params: dict[str, tuple[float, float]]
-    build_fn: Callable[..., Geometry]
-    density: tuple[float, float]  # kg/m^3 range
-    friction: tuple[float, float]
-    palette: tuple[tuple[float, float, float], ...]  # base colours; a draw perturbs one
-    description: str = ""
-
-    def validate(self, params: dict[str, Any], source: str) -> dict[str, float]:
-        out = {}
-        for key, value in params.items():
-            if key not in self.params:
-                raise SpecError(source, f"params.{key}", value, f"{self.name} takes {', '.join(self.params)}")
-            lo, hi = self.params[key]
-            if not isinstance(value, (int, float)) or not (lo <= float(value) <= hi):
-                raise SpecError(source, f"params.{key}", value, f"{self.name}.{key} must lie in [{lo}, {hi}]")
-            out[key] = float(value)
-        missing = [k for k in self.params if k not in out]
-        if missing:
-            raise SpecError(source, "params", params, f"{self.name} needs {', '.join(missing)}")
-        return out
-
-    def draw(self, rng: np.random.Generator) -> dict[str, float]:
-        return {k: float(rng.uniform(lo, hi)) for k, (lo, hi) in self.params.items()}
-
-    def build(self, params: dict[str, float]) -> Geometry:
-        return self.build_fn(**params).settled()
-
-
-FAMILIES: dict[str, Family] = {}
-
-
-def register(family: Family) -> Family:
-    if family.name in FAMILIES:
-        raise ValueError(f"family {family.name!r} registered twice")
-    FAMILIES[family.name] = family
-    return family
-
-
-def get_family(name: str, source: str = "object set") -> Family:
-    if name not in FAMILIES:
-        raise SpecError(source, "family", name, f"unknown family; known: {', '.join(sorted(FAMILIES))}")
-    return FAMILIES[name]
-
-
-def _load_all() -> None:
-    from graspsim.scene.objects.families import (  # noqa: F401
-        apple,
-        banana,
-        blob,
-        bottle,
-        bowl,
-        box,
-        capsule,
-        comb,
-        cylinder,
-        doll,
-        ellipsoid,
-        knife,
-        mango,
-        mug,
-        orange,
-        peeler,
-        pen,
-        rubiks_cube,
-        screwdriver,
-        sphere,
-        tape_measure,
-        tape_roll,
-        umbrella,
-    )
-
-
-_load_all()
+__all__ = ["FAMILIES", "Family", "get_family", "register"]

@@ -1,7 +1,7 @@
 """Apple (replica): a slightly lumpy sphere with dimples at stem and base; nearly convex."""
 
-from graspsim.scene.objects.families import Family, register
-from graspsim.scene.objects.families._fruit import lumpy_sphere
+from graspsim.scene.objects.families.fruit_shape import lumpy_sphere
+from graspsim.scene.objects.families.registry import Family, register
 from graspsim.scene.objects.geometry import mesh_geometry
 
 _PALETTE = ((0.8, 0.12, 0.1), (0.55, 0.75, 0.2), (0.9, 0.6, 0.15))

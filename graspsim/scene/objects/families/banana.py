@@ -3,7 +3,7 @@
 import numpy as np
 import trimesh
 
-from graspsim.scene.objects.families import Family, register
+from graspsim.scene.objects.families.registry import Family, register
 from graspsim.scene.objects.geometry import Geometry, mesh_geometry
 
 _PALETTE = ((0.95, 0.85, 0.25), (0.85, 0.8, 0.3))

@@ -4,7 +4,7 @@ non-convex, decomposed by CoACD)."""
 import numpy as np
 import trimesh
 
-from graspsim.scene.objects.families import Family, register
+from graspsim.scene.objects.families.registry import Family, register
 from graspsim.scene.objects.geometry import Geometry, mesh_geometry
 
 _PALETTE = ((0.6, 0.6, 0.65), (0.45, 0.55, 0.7), (0.7, 0.55, 0.45))

@@ -3,7 +3,7 @@
 import numpy as np
 import trimesh
 
-from graspsim.scene.objects.families import Family, register
+from graspsim.scene.objects.families.registry import Family, register
 from graspsim.scene.objects.geometry import Geometry, mesh_geometry
 
 _PALETTE = ((0.2, 0.5, 0.3), (0.35, 0.6, 0.85), (0.85, 0.85, 0.9), (0.6, 0.3, 0.15))

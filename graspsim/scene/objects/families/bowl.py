@@ -3,7 +3,7 @@
 import numpy as np
 import trimesh
 
-from graspsim.scene.objects.families import Family, register
+from graspsim.scene.objects.families.registry import Family, register
 from graspsim.scene.objects.geometry import Geometry, mesh_geometry
 
 _PALETTE = ((0.95, 0.95, 0.92), (0.7, 0.5, 0.3), (0.3, 0.45, 0.7))

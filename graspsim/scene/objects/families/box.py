@@ -1,6 +1,6 @@
 """Box: a cuboid lying on its largest face."""
 
-from graspsim.scene.objects.families import Family, register
+from graspsim.scene.objects.families.registry import Family, register
 from graspsim.scene.objects.geometry import Part, compound
 
 _PALETTE = ((0.8, 0.2, 0.2), (0.2, 0.55, 0.85), (0.95, 0.75, 0.15), (0.3, 0.7, 0.35))

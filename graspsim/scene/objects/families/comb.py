@@ -1,6 +1,6 @@
 """Comb: a spine with a row of teeth, lying flat: thinner than the pads can pinch (hard on purpose)."""
 
-from graspsim.scene.objects.families import Family, register
+from graspsim.scene.objects.families.registry import Family, register
 from graspsim.scene.objects.geometry import Part, compound
 
 _PALETTE = ((0.1, 0.1, 0.1), (0.8, 0.5, 0.6), (0.4, 0.3, 0.2))

@@ -1,6 +1,6 @@
 """Cylinder: standing on its base (cans, pucks, rods)."""
 
-from graspsim.scene.objects.families import Family, register
+from graspsim.scene.objects.families.registry import Family, register
 from graspsim.scene.objects.geometry import Part, compound
 
 _PALETTE = ((0.75, 0.75, 0.8), (0.55, 0.3, 0.7), (0.15, 0.15, 0.15), (0.85, 0.4, 0.2))

@@ -1,6 +1,6 @@
 """Ellipsoid: resting on its shortest axis (rz = flatness x the smaller of rx, ry), so it lies still."""
 
-from graspsim.scene.objects.families import Family, register
+from graspsim.scene.objects.families.registry import Family, register
 from graspsim.scene.objects.geometry import Geometry, Part, compound
 
 _PALETTE = ((0.6, 0.8, 0.3), (0.8, 0.6, 0.3))

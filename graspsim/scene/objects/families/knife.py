@@ -1,6 +1,6 @@
 """Knife: a thin blade and a thicker handle, lying flat."""
 
-from graspsim.scene.objects.families import Family, register
+from graspsim.scene.objects.families.registry import Family, register
 from graspsim.scene.objects.geometry import Part, compound
 
 _PALETTE = ((0.15, 0.15, 0.15), (0.5, 0.3, 0.15), (0.85, 0.2, 0.2))

@@ -1,7 +1,7 @@
 """Mango (replica): an elongated, flattened lumpy ellipsoid, lying; nearly convex."""
 
-from graspsim.scene.objects.families import Family, register
-from graspsim.scene.objects.families._fruit import lumpy_sphere
+from graspsim.scene.objects.families.fruit_shape import lumpy_sphere
+from graspsim.scene.objects.families.registry import Family, register
 from graspsim.scene.objects.geometry import mesh_geometry
 
 _PALETTE = ((0.95, 0.7, 0.15), (0.7, 0.75, 0.2), (0.9, 0.45, 0.15))

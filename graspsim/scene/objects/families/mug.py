@@ -3,7 +3,7 @@
 import numpy as np
 import trimesh
 
-from graspsim.scene.objects.families import Family, register
+from graspsim.scene.objects.families.registry import Family, register
 from graspsim.scene.objects.geometry import Geometry, Part, primitive_mesh
 
 _PALETTE = ((0.9, 0.9, 0.88), (0.2, 0.35, 0.6), (0.75, 0.2, 0.2), (0.3, 0.6, 0.4))

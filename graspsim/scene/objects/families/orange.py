@@ -1,7 +1,7 @@
 """Orange (replica): a sphere, a little flattened, bumpy skin; nearly convex."""
 
-from graspsim.scene.objects.families import Family, register
-from graspsim.scene.objects.families._fruit import lumpy_sphere
+from graspsim.scene.objects.families.fruit_shape import lumpy_sphere
+from graspsim.scene.objects.families.registry import Family, register
 from graspsim.scene.objects.geometry import mesh_geometry
 
 _PALETTE = ((0.98, 0.55, 0.08), (0.95, 0.65, 0.1))

@@ -2,7 +2,7 @@
 
 import math
 
-from graspsim.scene.objects.families import Family, register
+from graspsim.scene.objects.families.registry import Family, register
 from graspsim.scene.objects.geometry import Part, compound, quat_about
 
 _PALETTE = ((0.1, 0.2, 0.7), (0.1, 0.1, 0.1), (0.8, 0.1, 0.1), (0.1, 0.6, 0.2))

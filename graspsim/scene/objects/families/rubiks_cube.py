@@ -1,6 +1,6 @@
 """Rubik's-style cube."""
 
-from graspsim.scene.objects.families import Family, register
+from graspsim.scene.objects.families.registry import Family, register
 from graspsim.scene.objects.geometry import Part, compound
 
 _PALETTE = ((0.9, 0.15, 0.15), (0.15, 0.5, 0.9), (0.95, 0.85, 0.1), (0.2, 0.7, 0.3))

@@ -1,6 +1,6 @@
 """Sphere: balls."""
 
-from graspsim.scene.objects.families import Family, register
+from graspsim.scene.objects.families.registry import Family, register
 from graspsim.scene.objects.geometry import Part, compound
 
 _PALETTE = ((0.95, 0.45, 0.1), (0.9, 0.9, 0.2), (0.2, 0.6, 0.9))

@@ -1,6 +1,6 @@
 """Tape measure: a rounded case with a belt clip."""
 
-from graspsim.scene.objects.families import Family, register
+from graspsim.scene.objects.families.registry import Family, register
 from graspsim.scene.objects.geometry import Part, compound
 
 _PALETTE = ((0.95, 0.8, 0.1), (0.2, 0.2, 0.2), (0.85, 0.2, 0.15))

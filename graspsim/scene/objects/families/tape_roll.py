@@ -2,7 +2,7 @@
 
 import trimesh
 
-from graspsim.scene.objects.families import Family, register
+from graspsim.scene.objects.families.registry import Family, register
 from graspsim.scene.objects.geometry import Geometry, mesh_geometry
 
 _PALETTE = ((0.85, 0.75, 0.55), (0.6, 0.6, 0.62), (0.9, 0.85, 0.3))

@@ -4,7 +4,7 @@ import math
 
 import trimesh
 
-from graspsim.scene.objects.families import Family, register
+from graspsim.scene.objects.families.registry import Family, register
 from graspsim.scene.objects.geometry import Geometry, Part, convex_part, primitive_mesh, quat_about
 
 _PALETTE = ((0.1, 0.1, 0.15), (0.6, 0.1, 0.15), (0.15, 0.3, 0.5))
