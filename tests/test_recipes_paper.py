@@ -16,10 +16,10 @@ import torch
 from graspsim import Observation
 from graspsim.dataset.targets import grasp_maps
 from graspsim.rectangles import GraspRectangle
+from graspsim_policies.architectures import ARCHITECTURES
 from graspsim_policies.networks import recipes_paper
 from graspsim_policies.networks.factories import untrained_network_policy
 from graspsim_policies.networks.iat import IATTeacher
-from graspsim_policies.registry import ARCHITECTURES
 from graspsim_policies.target_selection import TargetGraspPolicy
 
 TARGET_INSTANCE = 3

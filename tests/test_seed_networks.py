@@ -16,8 +16,9 @@ from graspsim.map_adapter import prepare_input
 from graspsim.policy import PolicyRef, load_policy
 from graspsim.registry import registered_policies
 from graspsim.sensors.observation import Light
-from graspsim_policies.networks.factories import build_network, build_segmenter, untrained_policy
-from graspsim_policies.registry import ARCHITECTURES
+from graspsim_policies.architectures import ARCHITECTURES
+from graspsim_policies.networks.build import build_network, build_segmenter
+from graspsim_policies.networks.factories import untrained_policy
 
 HMISR = "Grasp Detection with Hierarchical Multi-Scale Feature Fusion and Inverted Shuffle Residual"
 SEED_NETWORKS = {

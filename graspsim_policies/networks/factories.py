@@ -1,4 +1,4 @@
-"""Building the built-in networks (graspsim_policies.registry.ARCHITECTURES): the module, its adapter, its checkpoint.
+"""The built-in networks as policies (graspsim_policies.architectures.ARCHITECTURES): adapter and checkpoint.
 
 A network policy without trained weights would only emit noise, so a built-in network refuses to run until
 its checkpoint exists (graspsim/assets/weights/NAME.pt, where trained checkpoints will be shipped, or --policy-arg
@@ -14,8 +14,6 @@ segment-isolate-mask pipeline around DrGNet, graspsim_policies.target_selection)
 
 from __future__ import annotations
 
-import importlib
-from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -23,42 +21,10 @@ import torch
 
 from graspsim.errors import PolicyError
 from graspsim.registry import policy_entry
-from graspsim_policies.networks import INPUT_CHANNELS
+from graspsim_policies.networks.build import build_network, build_segmenter
 
 if TYPE_CHECKING:
-    from graspsim_policies.registry import Architecture
-
-
-def build_network(arch: Architecture, input_kind: str, options: Mapping[str, Any] | None = None) -> torch.nn.Module:
-    """A freshly initialised module of the architecture for `input_kind` input.  options: constructor keywords
-    over the architecture's own (a published file's, e.g. GR-ConvNet's channel_size 16)."""
-    if input_kind not in arch.inputs:
-        raise PolicyError(f"network {arch.name!r} takes {', '.join(arch.inputs)} input, not {input_kind!r}")
-    module_name, class_name = arch.module_class.split(":")
-    cls = getattr(importlib.import_module(module_name), class_name)
-    return cls((arch.channels or INPUT_CHANNELS)[input_kind], **{**dict(arch.options), **dict(options or {})})
-
-
-def build_segmenter(classes: Sequence[str] | None = None) -> torch.nn.Module:
-    """The target-class segmenter over `classes` (default: background, then every object family)."""
-    from graspsim_policies.networks.fpn_seg import FPNSegmenter
-    from graspsim_policies.target_selection import default_classes
-
-    return FPNSegmenter(len(classes if classes is not None else default_classes()))
-
-
-def _numel(module: torch.nn.Module) -> int:
-    return sum(p.numel() for p in module.parameters())
-
-
-def count_parameters(arch: Architecture, input_kind: str) -> dict[str, int]:
-    """Learned parameters of every network the policy runs (the grasp network, and a target-class policy's
-    segmenter), counted on torch's meta device: shapes only, no memory for the weights."""
-    with torch.device("meta"):
-        parts = {"grasp_net": _numel(build_network(arch, input_kind))}
-        if arch.adapter == "target":
-            parts["segmenter"] = _numel(build_segmenter())
-    return parts
+    from graspsim_policies.architectures import Architecture
 
 
 def wrap_network(

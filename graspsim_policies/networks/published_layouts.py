@@ -27,10 +27,12 @@ import torch
 
 from graspsim.checkpoint import WEIGHTS_KEY, CheckpointError
 from graspsim.errors import PolicyError, shown_path
+from graspsim_policies.architectures import ARCHITECTURES
 from graspsim_policies.networks import INPUT_CHANNELS
+from graspsim_policies.networks.build import build_network
 
 if TYPE_CHECKING:
-    from graspsim_policies.registry import Architecture
+    from graspsim_policies.architectures import Architecture
 
 SHOWN_NAMES = 3  # names listed in a mismatch before "…"
 
@@ -132,8 +134,6 @@ def map_state_dict(layout: Layout, state: Mapping[str, torch.Tensor]) -> dict[st
 
 def _expected_shapes(arch: Architecture, input_kind: str, options: Mapping[str, Any]) -> dict[str, tuple[int, ...]]:
     """graspsim's module's state dict shapes, built on torch's meta device (no memory for weights)."""
-    from graspsim_policies.networks.factories import build_network
-
     with torch.device("meta"):
         module = build_network(arch, input_kind, options)
     return {k: tuple(v.shape) for k, v in module.state_dict().items()}
@@ -202,7 +202,6 @@ def published_payload(arch: Architecture, input_kind: str, name: str, path: Path
     with graspsim.published's restricted unpickler (a whole pickled model).  PolicyError, one sentence naming
     the file, for a file of another input kind than the policy's, or whose layers do not fit graspsim's module."""
     from graspsim.published import read_published_state_dict
-    from graspsim_policies.registry import ARCHITECTURES
 
     layout = LAYOUTS[arch.name]
     where = f"policy {name!r}: checkpoint {shown_path(path)}"

@@ -25,9 +25,11 @@ from torch.nn import functional
 
 from graspsim.errors import PolicyError
 from graspsim.registry import TrainingRecipe
+from graspsim_policies.networks import recipes_paper  # LAH-Net, DrGNet, grid regressor, BCMFN
+from graspsim_policies.networks.build import build_network
 
 if TYPE_CHECKING:
-    from graspsim_policies.registry import Architecture
+    from graspsim_policies.architectures import Architecture
 
 MAP_PARTS = ("q", "cos", "sin", "width")  # the network's output order, and the batch's "maps" channels
 
@@ -75,8 +77,6 @@ def _map_recipe(
     batch_size: int = 8,
     geometry: str = "grasp",
 ) -> TrainingRecipe:
-    from graspsim_policies.networks.factories import build_network
-
     module = build_network(arch, input_kind)
     return TrainingRecipe(
         module=module,
@@ -112,8 +112,6 @@ def hmisr_recipe(arch: Architecture, input_kind: str, name: str, **kwargs: Any) 
     )
     return _map_recipe(arch, input_kind, functional.smooth_l1_loss, paper + _GEOMETRY_NOTE, **kwargs)
 
-
-from graspsim_policies.networks import recipes_paper  # noqa: E402  (LAH-Net, DrGNet, grid regressor, BCMFN)
 
 # architecture name -> recipe(arch, input_kind, name, **kwargs); a network is trainable once it has a row here
 RECIPES: dict[str, Callable[..., TrainingRecipe]] = {

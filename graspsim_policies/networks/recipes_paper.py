@@ -53,10 +53,12 @@ import torch
 from torch.nn import functional
 
 from graspsim.map_adapter import Crop, normalise_depth, normalise_rgb
+from graspsim.registry import TrainingRecipe
+from graspsim_policies.networks.build import build_network
 
 if TYPE_CHECKING:
-    from graspsim import Observation, TrainingRecipe
-    from graspsim_policies.registry import Architecture
+    from graspsim import Observation
+    from graspsim_policies.architectures import Architecture
 
 LAHNET_LR = 1e-4
 LAHNET_BATCH = 8
@@ -73,20 +75,6 @@ BCMFN_DECAY_EVERY_EPOCHS = 10
 BCMFN_DECAY_FACTOR = 0.5
 BCMFN_JACQUARD_STEPS_PER_EPOCH = 3065  # Sec. 5.1: "Each epoch consisted of 3065 batches"
 MAP_NAMES = ("q", "cos", "sin", "width")
-
-
-def _recipe(**fields: Any) -> TrainingRecipe:
-    """graspsim.TrainingRecipe, imported when a recipe is built (the registry is imported late everywhere)."""
-    from graspsim import TrainingRecipe
-
-    return TrainingRecipe(**fields)
-
-
-def _build(arch: Architecture, input_kind: str) -> torch.nn.Module:
-    """The architecture's fresh module, as its policy builds it (factories imports this module lazily)."""
-    from graspsim_policies.networks import factories
-
-    return factories.build_network(arch, input_kind)
 
 
 def _map_targets(batch: dict) -> list[torch.Tensor]:
@@ -148,7 +136,7 @@ def iat_teacher_recipe(
         l1 = functional.l1_loss(teacher(batch["x"]), batch["reference"].to(batch["x"]))
         return {"loss": l1, "l1": l1.detach()}
 
-    return _recipe(
+    return TrainingRecipe(
         module=teacher,
         input_kind="rgb",
         input_size=int(input_size),
@@ -175,7 +163,7 @@ def lahnet_recipe(
     holds, so the trainer must train or load it in place), then frozen inside this loss."""
     from graspsim_policies.networks.lahnet import LAHNetLoss
 
-    module = _build(arch, input_kind)
+    module = build_network(arch, input_kind)
     if module.rgb_centred:
         raise ValueError(f"policy {name!r}: the LAH-Net recipe feeds RGB in [0, 1]; build it with rgb_centred=False")
     size = int(arch.size)
@@ -192,7 +180,7 @@ def lahnet_recipe(
         named = {k: v.detach() for k, v in parts.items() if k != "loss"}
         return {"loss": parts["loss"], **named, "alpha_gd": alpha_gd.detach(), "alpha_le": alpha_le.detach()}
 
-    return _recipe(
+    return TrainingRecipe(
         module=module,
         input_kind=input_kind,
         input_size=size,
@@ -267,14 +255,14 @@ def drgnet_recipe(
     arch: Architecture, input_kind: str, name: str, *, lr: float = DRGNET_LR, batch_size: int = 8
 ) -> TrainingRecipe:
     """DrGNet alone on the masked target (its segmenter is not trained here: run it with --oracle-mask)."""
-    module = _build(arch, input_kind)
+    module = build_network(arch, input_kind)
 
     def loss(batch: dict) -> dict[str, torch.Tensor]:
         preds = module(batch["x"])  # q, cos, sin, width, height
         targets = [*_map_targets(batch), batch["height"]]
         return _summed_map_loss(preds, targets, (*MAP_NAMES, "height"), functional.mse_loss)
 
-    return _recipe(
+    return TrainingRecipe(
         module=module,
         input_kind=input_kind,
         input_size=int(arch.size),
@@ -306,7 +294,7 @@ def mmfusion_recipe(
     """Eq. (1) with the Welsch loss of Eq. (4)-(5) on the 7 x 7 grid; SGD (Sec. 4.2)."""
     from graspsim_policies.networks.mmfusion import WELSCH_ALPHA, welsch_loss
 
-    module = _build(arch, input_kind)
+    module = build_network(arch, input_kind)
     size = int(arch.size)
 
     def loss(batch: dict) -> dict[str, torch.Tensor]:
@@ -320,7 +308,7 @@ def mmfusion_recipe(
     def optimiser(parameters: list) -> torch.optim.Optimizer:
         return torch.optim.SGD(parameters, lr=lr, momentum=MMFUSION_MOMENTUM, weight_decay=MMFUSION_WEIGHT_DECAY)
 
-    return _recipe(
+    return TrainingRecipe(
         module=module,
         input_kind=input_kind,
         input_size=size,
@@ -395,12 +383,12 @@ def bcmfn_recipe(
     steps_per_epoch: int = BCMFN_JACQUARD_STEPS_PER_EPOCH,
 ) -> TrainingRecipe:
     """Smooth L1 (beta 1) on Q, cos, sin, W (Sec. 4.5); AdamW with warm-up and x0.5 every 10 epochs, batch 16."""
-    module = _build(arch, input_kind)
+    module = build_network(arch, input_kind)
 
     def loss(batch: dict) -> dict[str, torch.Tensor]:
         return _summed_map_loss(module(batch["x"]), _map_targets(batch), MAP_NAMES, _smooth_l1)
 
-    return _recipe(
+    return TrainingRecipe(
         module=module,
         input_kind=input_kind,
         input_size=int(arch.size),
