@@ -13,19 +13,7 @@ from typing import Any
 
 from graspsim.config import ScoringConfig
 from graspsim.control.trace import Trace
-
-CATEGORIES = (
-    "success",
-    "missed",
-    "slipped",
-    "collision",
-    "wrong_object",
-    "unreachable",
-    "invalid_prediction",
-    "policy_error",
-    "sim_unstable",
-    "error",
-)
+from graspsim.records import CATEGORIES  # the outcome taxonomy: part of the record's format
 
 
 @dataclass(frozen=True)

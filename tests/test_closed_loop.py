@@ -172,7 +172,7 @@ def test_the_approach_keeps_the_camera_looking_down_and_stops_re_predicting_at_t
     networks learnt from; a joint-space move tilted it by up to 15 degrees), every re-render is made with the
     camera at least replan_floor_m above the grasp, and the approach ends on the pre-grasp."""
     rig = _rig("household30", "closed-loop")
-    executor, tilts, heights = rig.executor, [], []
+    tilts, heights = [], []
     tcp_site = rig.scene.model.site(rig.scene.robot.tcp_site).id
     camera_above_tcp = 0.14 - 0.075  # the gripper's TCP and the wrist camera along its approach axis
 
@@ -181,11 +181,7 @@ def test_the_approach_keeps_the_camera_looking_down_and_stops_re_predicting_at_t
             tilts.append(float(np.degrees(np.arccos(-ctx.scene.data.site_xmat[tcp_site].reshape(3, 3)[2, 2]))))
             heights.append(float(ctx.scene.data.site_xpos[tcp_site][2]) + camera_above_tcp)
 
-    executor.step_hook = watch
-    try:
-        record = run_attempt(rig, _oracle(), 0, 1)
-    finally:
-        executor.step_hook = None
+    record = run_attempt(rig, _oracle(), 0, 1, step_hook=watch)
     assert record["outcome"]["success"], record["outcome"]
     loop = record["closed_loop"]
     assert max(tilts) < 2.0, max(tilts)

@@ -62,7 +62,7 @@ def test_filming_changes_no_physics(mount, tmp_path):
     filmed = film_attempt(rig, policy, 0, 1, tmp_path / "a.mp4", VideoSettings(speed=8.0))
     assert _without_timings(filmed.record) == _without_timings(plain)
     assert (rig.scene.data.qpos == state).all() and (rig.scene.data.qvel == velocity).all()
-    assert rig.executor.step_hook is None  # the hook is the video's only while it films
+    assert not hasattr(rig.executor, "step_hook")  # the hook is an argument of the video's attempt alone
     assert filmed.stats.frames == _read(tmp_path / "a.mp4")[0]
     if mount == "fixed":
         assert filmed.stats.frames == _expected_frames(plain, 8.0)

@@ -9,6 +9,7 @@ scorer needs (forces, contacts, heights, hold samples) into a Trace; graspsim.sc
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -27,8 +28,18 @@ PhaseHook = Callable[[str], None]
 StepHook = Callable[[ExecutionContext], None]
 
 
+@dataclass(frozen=True)
+class ClosedLoopCalls:
+    """What a closed-loop approach calls (graspsim.control.closed_loop): observe(k), the k-th re-render, and
+    predict_world(obs), the policy's grasps of an observation in the world, best first (run_attempt makes both)."""
+
+    observe: Callable[[int], Any]
+    predict_world: Callable[[Any], Any]
+
+
 class Executor:
-    """Plans a grasp and runs a list of phases on one scene; `phases` is the caller's to edit."""
+    """Plans a grasp and runs a list of phases on one scene; `phases` is the caller's to edit.  What one
+    execution calls (the step hook, the push, the closed loop's calls) comes as execute()'s arguments."""
 
     def __init__(
         self, scene: Scene, ik: IKSolver, config: AttemptConfig, phases: Sequence[Phase] | None = None
@@ -42,11 +53,6 @@ class Executor:
         )
         self.dt_ctrl = scene.model.opt.timestep * self.cfg.control_period_steps
         self._observation_q: np.ndarray | None = None
-        self.step_hook: StepHook | None = None  # called after every physics step (a video's frames); must only read
-        self.push: Push | None = None  # this attempt's moving-object push (Rig.reset draws it)
-        # closed loop: the k-th re-render and the policy's world grasp of an observation (run_attempt sets both)
-        self.observe: Callable[[int], Any] | None = None
-        self.predict_world: Callable[[Any], Any] | None = None
 
     # ---- planning -----------------------------------------------------------------------------------
 
@@ -115,17 +121,31 @@ class Executor:
 
     # ---- execution ----------------------------------------------------------------------------------
 
-    def execute(self, pose: GraspPose, timer: PhaseTimer, hook: PhaseHook | None = None) -> Trace:
+    def execute(
+        self,
+        pose: GraspPose,
+        timer: PhaseTimer,
+        hook: PhaseHook | None = None,
+        *,
+        step_hook: StepHook | None = None,
+        push: Push | None = None,
+        closed_loop: ClosedLoopCalls | None = None,
+    ) -> Trace:
         """Plan, then run the phases in order; the Trace holds what they measured (unjudged).
 
-        The protective stop is armed throughout (ScoringConfig.protective_stop_n): a phase that trips it
-        ends the execution there, as an unstable state does."""
+        hook(name) after each phase that names a hook; step_hook(ctx) after every physics step (a video's
+        frames: it must only read); push: this attempt's moving-object push (Rig.reset draws it, Rig.push);
+        closed_loop: the re-render and re-prediction a closed-loop approach calls.  The protective stop is armed
+        throughout (ScoringConfig.protective_stop_n): a phase that trips it ends the execution there, as an
+        unstable state does."""
         scene, cfg = self.scene, self.cfg
         d, h = scene.data, scene.handles
-        ctx = ExecutionContext(scene, cfg, Trace(), stop_n=self.rules.protective_stop_n, on_step=self.step_hook)
-        ctx.observe, ctx.predict_world, ctx.planner, ctx.pose = self.observe, self.predict_world, self, pose
-        if self.push is not None:
-            ctx.before_step = PushDriver(self.push, scene)
+        ctx = ExecutionContext(scene, cfg, Trace(), stop_n=self.rules.protective_stop_n, on_step=step_hook)
+        if closed_loop is not None:
+            ctx.observe, ctx.predict_world = closed_loop.observe, closed_loop.predict_world
+        ctx.planner, ctx.pose = self, pose
+        if push is not None:
+            ctx.before_step = PushDriver(push, scene)
         ctx.rest_com = scene.target_com()
         ctx.trace.rest_z = float(ctx.rest_com[2])
         ctx.others_rest_z = {k: float(scene.com(k)[2]) for k in scene.active}
@@ -160,13 +180,14 @@ class Executor:
             self._observation_q = result.qpos if result.converged else np.array([])
         return self._observation_q if self._observation_q.size else None
 
-    def move_to_observation_pose(self) -> bool:
-        """Eye in hand: move the arm (in the physics) so the wrist camera can capture the table."""
+    def move_to_observation_pose(self, step_hook: StepHook | None = None) -> bool:
+        """Eye in hand: move the arm (in the physics) so the wrist camera can capture the table; step_hook as
+        execute()'s."""
         goal = self.observation_qpos()
         if goal is None:
             return False
         start = self.scene.data.qpos[self.scene.handles.arm_qpos_adr].copy()
-        ctx = ExecutionContext(self.scene, self.cfg, Trace(), on_step=self.step_hook)
+        ctx = ExecutionContext(self.scene, self.cfg, Trace(), on_step=step_hook)
         return ctx.follow(np.array([start, goal]), self.move_duration(start, goal))
 
     def _finish(self, ctx: ExecutionContext) -> Trace:
@@ -176,4 +197,4 @@ class Executor:
         return trace
 
 
-__all__ = ["Executor", "PhaseHook", "PhaseTimer", "StepHook", "Trace"]
+__all__ = ["ClosedLoopCalls", "Executor", "PhaseHook", "PhaseTimer", "StepHook", "Trace"]

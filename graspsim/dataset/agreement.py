@@ -104,9 +104,8 @@ class ArmJudge:
             if not self._aim_at(grasp, families):
                 row["arm"] = {"success": None, "category": "error", "error": "the grasped object cannot be targeted"}
             else:
-                outcome = judge(
-                    self.rig.executor.execute(label_pose(grasp, self.config), PhaseTimer()), self.config.scoring
-                )
+                pose = label_pose(grasp, self.config)
+                outcome = judge(self.rig.executor.execute(pose, PhaseTimer(), push=self.rig.push), self.config.scoring)
                 row["arm"] = {"success": outcome.success, "category": outcome.category}
         except Exception as exc:  # one grasp's failure is reported in its row, not the end of the measurement
             row["arm"] = {"success": None, "category": "error", "error": f"{type(exc).__name__}: {exc}"}

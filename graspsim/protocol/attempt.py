@@ -10,20 +10,31 @@ from __future__ import annotations
 
 import traceback
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from graspsim.control.execute import PhaseHook
+from graspsim.control.execute import ClosedLoopCalls, PhaseHook, StepHook
 from graspsim.control.trace import PhaseTimer, Trace
 from graspsim.errors import InvalidPredictionError
 from graspsim.grasp import GraspPrediction, coerce_prediction, to_world
 from graspsim.policy import policy_needs
 from graspsim.protocol.rig import Rig
 from graspsim.protocol.seeds import attempt_rng, sensor_rng
+from graspsim.records import AttemptRecord, Record
 from graspsim.scoring import Outcome, judge
 from graspsim.time_limit import PolicyTimeout, call_with_time_limit
 from graspsim.world import DESK_TOP_Z
+
+
+@dataclass
+class WallSeconds:
+    """The wall seconds an attempt measures beside its record, until `timings` is made of them: inside mj_step
+    per phase (the record's `physics` has the steps) and, in closed loop, each re-render's and re-prediction's."""
+
+    mj_step: dict[str, float] = field(default_factory=dict)
+    replans: list[tuple[float, float]] | None = None
 
 
 def run_attempt(
@@ -33,62 +44,72 @@ def run_attempt(
     index: int,
     hook: PhaseHook | None = None,
     needs: frozenset[str] | None = None,
-) -> dict[str, Any]:
-    """Attempt `index` of `seed` with `policy` on `rig`; hook(name) is called at "before" and every phase's hook.
-
-    needs: the observation extras to provide (default: what the policy declares, policy_needs)."""
-    needs = policy_needs(policy) if needs is None else needs
-    timer = PhaseTimer()
-    record: dict[str, Any] = {"index": index, "seed": seed, "prediction": None, "pose": None, "error": None}
-    report_stage("reset", index)
-    try:
-        outcome = _attempt(rig, policy, seed, index, hook, needs, timer, record)
-    except Exception as exc:
-        record.setdefault("physics", {})
-        record["error"] = _memory_note(exc) + traceback.format_exc()
-        record.setdefault("scenario", None)
-        outcome = Outcome(False, "error")
-    report_stage("idle")
-    record["outcome"] = outcome.to_dict()
-    timings: dict[str, Any] = timer.stop()
-    timings["total"] = round(sum(timings.values()), 5)
-    # wall seconds inside mj_step per phase, beside the phases' own (record["physics"] has the steps)
-    timings["mj_step"] = {phase: round(seconds, 6) for phase, seconds in record.pop("_mj_step_s", {}).items()}
-    replans = record.pop("_replan_wall_s", None)
-    if replans is not None:  # closed loop: each re-render's and re-prediction's wall seconds, in order
-        timings["replans"] = {
-            "render_s": [round(r, 6) for r, _ in replans],
-            "predict_s": [round(p, 6) for _, p in replans],
-        }
-    record["timings"] = timings
-    return record
+    step_hook: StepHook | None = None,
+) -> Record:
+    """Attempt `index` of `seed` with `policy` on `rig`, as the journal's object (record_attempt's to_dict)."""
+    return record_attempt(rig, policy, seed, index, hook, needs, step_hook).to_dict()
 
 
-def _attempt(
+def record_attempt(
     rig: Rig,
     policy: Any,
     seed: int,
     index: int,
-    hook: PhaseHook | None,
+    hook: PhaseHook | None = None,
+    needs: frozenset[str] | None = None,
+    step_hook: StepHook | None = None,
+) -> AttemptRecord:
+    """Attempt `index` of `seed` with `policy` on `rig`; hook(name) is called at "before" and every phase's hook.
+
+    needs: the observation extras to provide (default: what the policy declares, policy_needs).  step_hook: called
+    after every physics step of the arm's moves (a video's frames); it must only read."""
+    needs = policy_needs(policy) if needs is None else needs
+    timer, seconds = PhaseTimer(), WallSeconds()
+    record = AttemptRecord(index, seed)
+    report_stage("reset", index)
+    try:
+        outcome = _attempt(rig, policy, (hook, step_hook), needs, timer, record, seconds)
+    except Exception as exc:
+        record.physics_first = record.scenario is None  # raised before the scenario was described
+        record.error = _memory_note(exc) + traceback.format_exc()
+        outcome = Outcome(False, "error")
+    report_stage("idle")
+    record.outcome = outcome.to_dict()
+    timings: dict[str, Any] = timer.stop()
+    timings["total"] = round(sum(timings.values()), 5)
+    # wall seconds inside mj_step per phase, beside the phases' own (record.physics has the steps)
+    timings["mj_step"] = {phase: round(wall, 6) for phase, wall in seconds.mj_step.items()}
+    if seconds.replans is not None:  # closed loop: each re-render's and re-prediction's wall seconds, in order
+        timings["replans"] = {
+            "render_s": [round(r, 6) for r, _ in seconds.replans],
+            "predict_s": [round(p, 6) for _, p in seconds.replans],
+        }
+    record.timings = timings
+    return record
+def _attempt(
+    rig: Rig,
+    policy: Any,
+    hooks: tuple[PhaseHook | None, StepHook | None],
     needs: frozenset[str],
     timer: PhaseTimer,
-    record: dict[str, Any],
+    record: AttemptRecord,
+    seconds: WallSeconds,
 ) -> Outcome:
+    hook, step_hook = hooks
     timer.start("reset")
-    placement = rig.reset(seed, index)
-    record["scenario"] = rig.describe(placement)
-    report_stage("scenario", record["scenario"])
-    record["physics"], record["_mj_step_s"] = {}, {}
-    book_physics(record, "reset", *rig.scene.settle_physics)
+    placement = rig.reset(record.seed, record.index)
+    record.scenario = rig.describe(placement)
+    report_stage("scenario", record.scenario)
+    book_physics(record, seconds, "reset", *rig.scene.settle_physics)
     unstable = rig.scene.unstable_reason()
     if unstable is not None:  # the layout's settling blew up: this attempt's outcome, not a crash
-        record["error"] = f"settling: {unstable}"
+        record.error = f"settling: {unstable}"
         return Outcome(False, "sim_unstable")
     if hook:
         hook("before")
     if rig.mount == "wrist":
         timer.start("observe_pose")
-        rig.prepare_capture()
+        rig.prepare_capture(step_hook)
     report_stage("render")
     timer.start("render")
     obs = rig.capture_attempt(needs)
@@ -97,36 +118,41 @@ def _attempt(
     try:
         raw = _predict(policy, obs, limit_s)
     except PolicyTimeout:  # a hung policy is this attempt's outcome; the run goes on with the next one
-        record["error"] = f"policy.predict took longer than {limit_s:g} s"
+        record.error = f"policy.predict took longer than {limit_s:g} s"
         return Outcome(False, "policy_error", {"policy_timeout_s": limit_s})
     except Exception as exc:  # the policy's own failure is this attempt's outcome
-        record["error"] = f"{_memory_note(exc)}{type(exc).__name__}: {exc}"
+        record.error = f"{_memory_note(exc)}{type(exc).__name__}: {exc}"
         return Outcome(False, "policy_error")
     try:
         prediction = coerce_prediction(raw)
-        record["prediction"] = jsonable(prediction.to_dict())
+        record.prediction = jsonable(prediction.to_dict())
         pose = to_world(prediction, obs, rig.config.execution, DESK_TOP_Z)
     except InvalidPredictionError as exc:
-        record["error"] = str(exc)
+        record.error = str(exc)
         return Outcome(False, "invalid_prediction")
-    record["pose"] = pose.to_dict()
+    record.pose = pose.to_dict()
     family = rig.requested_class(needs)
     if family is not None and rig.scene.retarget_to_class_under(family, np.asarray(pose.position)):
-        record["scenario"]["target"] = rig.scene.target.id  # the object of the class it went for
-    trace = _execute(rig, policy, pose, timer, hook, needs)
-    for phase, (steps, seconds) in trace.physics.items():
-        book_physics(record, phase, steps, seconds)
-    note_closed_loop(record, trace, obs)
+        record.scenario["target"] = rig.scene.target.id  # the object of the class it went for
+    trace = _execute(rig, policy, pose, timer, hooks, needs)
+    for phase, (steps, wall) in trace.physics.items():
+        book_physics(record, seconds, phase, steps, wall)
+    note_closed_loop(record, seconds, trace, obs)
     return judge(trace, rig.config.scoring)
 
 
 def _execute(
-    rig: Rig, policy: Any, pose: Any, timer: PhaseTimer, hook: PhaseHook | None, needs: frozenset[str]
+    rig: Rig,
+    policy: Any,
+    pose: Any,
+    timer: PhaseTimer,
+    hooks: tuple[PhaseHook | None, StepHook | None],
+    needs: frozenset[str],
 ) -> Trace:
     """The executor's run; in closed loop with the re-render and the re-prediction handed to its approach."""
-    executor = rig.executor
+    hook, step_hook = hooks
     if rig.config.execution.mode != "closed-loop":
-        return executor.execute(pose, timer, hook)
+        return rig.executor.execute(pose, timer, hook, step_hook=step_hook, push=rig.push)
     limit_s = rig.config.execution.policy_timeout_s
 
     def predict_world(obs: Any) -> list[tuple[Any, dict[str, Any]]]:
@@ -149,20 +175,17 @@ def _execute(
                 continue
         return candidates
 
-    executor.observe, executor.predict_world = (lambda k: rig.recapture(k, needs)), predict_world
-    try:
-        return executor.execute(pose, timer, hook)
-    finally:
-        executor.observe = executor.predict_world = None
+    loop = ClosedLoopCalls(observe=lambda k: rig.recapture(k, needs), predict_world=predict_world)
+    return rig.executor.execute(pose, timer, hook, step_hook=step_hook, push=rig.push, closed_loop=loop)
 
 
-def note_closed_loop(record: dict[str, Any], trace: Trace, first: Any) -> None:
+def note_closed_loop(record: AttemptRecord, seconds: WallSeconds, trace: Trace, first: Any) -> None:
     """The closed loop's predictions and the push into the record, only where they happened (an open-loop record
-    without a push keeps exactly its keys); their wall seconds go to `timings` later (`_replan_wall_s`).  Each
-    re-predicted grasp also gets `first_view_px`, where it lies in the first observation's image, so `graspsim
-    show` can mark it on the policy's view without a camera."""
+    without a push keeps exactly its keys); their wall seconds go to `seconds`, for `timings`.  Each re-predicted
+    grasp also gets `first_view_px`, where it lies in the first observation's image, so `graspsim show` can mark
+    it on the policy's view without a camera."""
     if trace.push is not None:
-        record["push"] = trace.push
+        record.push = trace.push
     if trace.predictions is None:
         return
     for entry in trace.predictions:
@@ -170,7 +193,7 @@ def note_closed_loop(record: dict[str, Any], trace: Trace, first: Any) -> None:
             u, v, _ = first.project(np.asarray(entry["position"], dtype=float))[0]
             entry["first_view_px"] = [round(float(u), 2), round(float(v), 2)]
     approach_s, tracking_s = trace.approach_s or 0.0, trace.tracking_s or 0.0
-    record["closed_loop"] = {
+    record.closed_loop = {
         "predictions": trace.predictions,
         "count": len(trace.predictions),
         "moved_target": sum(1 for p in trace.predictions if p.get("verdict") in ("accepted", "confirmed")),
@@ -179,7 +202,7 @@ def note_closed_loop(record: dict[str, Any], trace: Trace, first: Any) -> None:
         "rate_hz": round(len(trace.predictions) / tracking_s, 4) if tracking_s > 0 else None,
         "final_target": trace.final_target,
     }
-    record["_replan_wall_s"] = trace.replan_wall_s
+    seconds.replans = trace.replan_wall_s
 
 
 def _predict(policy: Any, obs: Any, limit_s: float) -> Any:
@@ -230,27 +253,24 @@ def _memory_note(exc: BaseException) -> str:
 
 def lost_record(
     seed: int, index: int, category: str, error: str, scenario: Any, seconds: float, measurements: dict[str, Any]
-) -> dict[str, Any]:
+) -> Record:
     """The record of an attempt whose process died before it could make one (graspsim.protocol.backends): the
     keys and shape of run_attempt's record for an attempt that raised, with what the parent knows."""
-    return {
-        "index": index,
-        "seed": seed,
-        "prediction": None,
-        "pose": None,
-        "error": error,
-        "scenario": scenario,
-        "physics": {},
-        "outcome": Outcome(False, category, measurements).to_dict(),
-        "timings": {"total": round(seconds, 5), "mj_step": {}},
-    }
+    return AttemptRecord(
+        index,
+        seed,
+        error=error,
+        scenario=scenario,
+        outcome=Outcome(False, category, measurements).to_dict(),
+        timings={"total": round(seconds, 5), "mj_step": {}},
+    ).to_dict()
 
 
-def book_physics(record: dict[str, Any], phase: str, steps: int, seconds: float) -> None:
+def book_physics(record: AttemptRecord, seconds: WallSeconds, phase: str, steps: int, wall_s: float) -> None:
     """A phase's physics steps into the record (`physics`: {phase: steps}, a pure function of the attempt, like
     the rest of the record) and the wall seconds inside mj_step aside, for `timings["mj_step"]`."""
-    record["physics"][phase] = int(steps)
-    record["_mj_step_s"][phase] = float(seconds)
+    record.physics[phase] = int(steps)
+    seconds.mj_step[phase] = float(wall_s)
 
 
 def jsonable(obj: Any) -> Any:
@@ -268,8 +288,10 @@ def jsonable(obj: Any) -> Any:
 
 __all__ = [
     "attempt_rng",
+    "WallSeconds",
     "jsonable",
     "lost_record",
+    "record_attempt",
     "report_stage",
     "run_attempt",
     "sensor_rng",

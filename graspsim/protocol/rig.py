@@ -24,13 +24,13 @@ from typing import Any
 import numpy as np
 
 from graspsim.config import AttemptConfig
-from graspsim.control.closed_loop import draw_push
-from graspsim.control.execute import Executor
+from graspsim.control.closed_loop import Push, draw_push
+from graspsim.control.execute import Executor, StepHook
 from graspsim.control.ik import IKSolver
 from graspsim.control.phases import Phase
 from graspsim.protocol.seeds import attempt_rng, policy_seed, push_rng, replan_streams, sensor_streams
-from graspsim.scene.target_rule import target_class
 from graspsim.scene.scene import Placement, Scene
+from graspsim.scene.target_rule import target_class
 from graspsim.sensors.camera import Frames, RGBDCamera, camera_pose_opencv
 from graspsim.sensors.observation import Light, Observation, carries_rgb
 from graspsim.sensors.pipeline import SensorPipeline
@@ -54,6 +54,7 @@ class Rig:
         self.ik = IKSolver(self.scene.robot, config.execution)
         self.executor = Executor(self.scene, self.ik, config, phases)
         self.light: Light = self.scene.light
+        self.push: Push | None = None  # the last reset attempt's moving-object push, for Executor.execute
         self._workspace_px: list[float] | None = None
         self._view_m: float | None = None  # the desk's width the first capture's table crop shows (closed loop)
         self._attempt: tuple[int, int] | None = None  # the (seed, index) last reset
@@ -73,16 +74,17 @@ class Rig:
         placement = self.scene.reset(rng, index)
         self._policy_seed = policy_seed(rng)  # the stream's next draw, as an attempt hands it to the policy
         scene_cfg = self.config.scene
-        self.executor.push = draw_push(scene_cfg.push_m, scene_cfg.push_deg, push_rng(seed, index))
+        self.push = draw_push(scene_cfg.push_m, scene_cfg.push_deg, push_rng(seed, index))
         self._attempt = (seed, index)
         self._capture_ready = self.mount != "wrist"
         return placement
 
-    def prepare_capture(self) -> None:
-        """Bring the robot to where the camera captures: for a wrist camera, the arm's observation pose."""
+    def prepare_capture(self, step_hook: StepHook | None = None) -> None:
+        """Bring the robot to where the camera captures: for a wrist camera, the arm's observation pose (step_hook:
+        called after each of its physics steps, as Executor.execute's)."""
         if self._capture_ready:
             return
-        if self.mount == "wrist" and not self.executor.move_to_observation_pose():
+        if self.mount == "wrist" and not self.executor.move_to_observation_pose(step_hook):
             raise RuntimeError("the arm could not reach the observation pose")
         self._capture_ready = True
 

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from graspsim.errors import SpecError
-from graspsim.protocol.journal import ATTEMPTS_FILE, RUN_FILE, SUMMARY_FILE, RunDirectory, identity_of, read_journal
+from graspsim.records import ATTEMPTS_FILE, RUN_FILE, SUMMARY_FILE, RunFiles, identity_of, read_journal
 from graspsim.report.summary import _rate, config_differences, summarise
 
 LEVEL_ORDER = ("normal", "A", "B", "C", "D")  # the order every table and plot puts light levels in
@@ -123,7 +123,7 @@ def _paper_result(identity: dict[str, Any], summary_file: Path) -> Any:
 
 def load_run(path: str | Path) -> Run:
     """A run directory's identity and finished attempts (index < run.json's attempts), summarised."""
-    run_dir = RunDirectory(path)
+    run_dir = RunFiles(path)
     held = run_dir.read_run_file()
     identity = identity_of(held)
     if not isinstance(identity.get("config"), dict):

@@ -13,8 +13,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from graspsim.errors import SpecError
-from graspsim.protocol.journal import flatten
 from graspsim.provenance import machine_differences
+from graspsim.records import flatten
 from graspsim.report.collect import CELL_FIELDS, Run
 from graspsim.report.stats import (
     MCNEMAR_METHOD,

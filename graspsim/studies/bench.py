@@ -44,9 +44,9 @@ from graspsim.grasp import GraspPose
 from graspsim.policy import PolicyRef, load_policy
 from graspsim.protocol.attempt import run_attempt
 from graspsim.protocol.rig import Rig
-from graspsim.scene.target_rule import DEFAULT_TARGET_RULE
 from graspsim.scene.scene import Scene
 from graspsim.scene.tabletop import object_name
+from graspsim.scene.target_rule import DEFAULT_TARGET_RULE
 
 SECTIONS = ("phases", "floor", "render", "workers", "machine")
 NOT_EXECUTION = ("reset", "observe_pose", "render", "policy", "total")  # timings keys before the executor runs
@@ -268,7 +268,7 @@ class PhysicsFloor:
         if rig.mount == "wrist":  # the harness captured from the observation pose and planned from there
             timer.start("observe_pose")
             rig.executor.move_to_observation_pose()
-        trace = rig.executor.execute(GraspPose.from_dict(pose), timer)
+        trace = rig.executor.execute(GraspPose.from_dict(pose), timer, push=rig.push)
         physics.update({phase: _entry(*tally) for phase, tally in trace.physics.items()})
         return {
             "target": target,

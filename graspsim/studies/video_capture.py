@@ -204,13 +204,11 @@ def film_attempt(
     side_label = "side camera, lit for the viewer (the room is dark)" if camera.lamp else "side camera"
     video = AttemptVideo(out, (settings.height, settings.width), title, settings.fps, side_label)
     tap = _Tap(rig, policy, video, camera, settings.steps_per_frame(float(rig.scene.model.opt.timestep)))
-    rig.executor.step_hook = tap.on_step
     try:
-        record = run_attempt(rig, tap, seed, index, hook=tap.hook, needs=policy_needs(policy))
+        record = run_attempt(rig, tap, seed, index, hook=tap.hook, needs=policy_needs(policy), step_hook=tap.on_step)
         tap.flush_first()
         stats = video.finish(record, rig.config.scoring)
     finally:
-        rig.executor.step_hook = None
         video.close()
         camera.renderer.close()
     stats.timings = {
