@@ -9,6 +9,7 @@ from scipy import ndimage
 
 from graspsim.grasp import WIDTH_UNIT_PX
 from graspsim.sensors.observation import Observation
+from graspsim_policies.instance_isolation import TargetConfig, cluster_points, isolate_instance, kmeans
 from graspsim_policies.networks.drgnet import (
     CRPLW,
     FULW,
@@ -21,13 +22,9 @@ from graspsim_policies.networks.drgnet import (
 )
 from graspsim_policies.networks.fpn_seg import IMAGENET_MEAN, IMAGENET_STD, FPNSegmenter
 from graspsim_policies.target_selection import (
-    TargetConfig,
     TargetGraspPolicy,
     background_depth,
-    cluster_points,
     decode_on_target,
-    isolate_instance,
-    kmeans,
     masked_images,
     network_input,
     oracle_class_mask,

@@ -18,17 +18,8 @@ from graspsim_policies.networks.iat import (
     brightness,
     count_macs,
 )
-from graspsim_policies.networks.lahnet import (
-    ATCM,
-    CSA,
-    LAHNet,
-    LAHNetLoss,
-    STBlock,
-    WTBlock,
-    distillation_loss,
-    gdn,
-    grasp_loss,
-)
+from graspsim_policies.networks.lahnet import ATCM, CSA, LAHNet, STBlock, WTBlock, gdn
+from graspsim_policies.networks.lahnet_loss import LAHNetLoss, distillation_loss, grasp_loss
 
 torch.set_num_threads(1)
 

@@ -161,7 +161,7 @@ def lahnet_recipe(
 ) -> TrainingRecipe:
     """LAH-Net, Eq. (7)-(9): the IAT teacher is trained first (stage 0, the same module object this loss
     holds, so the trainer must train or load it in place), then frozen inside this loss."""
-    from graspsim_policies.networks.lahnet import LAHNetLoss
+    from graspsim_policies.networks.lahnet_loss import LAHNetLoss
 
     module = build_network(arch, input_kind)
     if module.rgb_centred:
@@ -236,7 +236,8 @@ def drgnet_input(obs: Observation, crop: Crop, context: dict) -> np.ndarray:
     given by the stored instance mask instead of segmentation and K-means.  ValueError when no pixel of the
     target lies in the crop (augmentation turned or shifted it out): the trainer then draws the sample again.
     At inference TargetGraspPolicy moves its crop onto such a target; a training sample has fixed targets."""
-    from graspsim_policies.target_selection import TargetConfig, masked_images, network_input
+    from graspsim_policies.instance_isolation import TargetConfig
+    from graspsim_policies.target_selection import masked_images, network_input
 
     config = TargetConfig()
     mask = target_instance_mask(obs, context)
@@ -247,7 +248,7 @@ def drgnet_input(obs: Observation, crop: Crop, context: dict) -> np.ndarray:
     return network_input(gray, depth, crop)[0].numpy()
 
 
-# the trainer draws DrGNet's targets from the grasps this keeps (graspsim.training.trainer.recipe_grasp_filter)
+# the trainer draws DrGNet's targets from the grasps this keeps (graspsim.training.data.recipe_grasp_filter)
 drgnet_input.grasp_filter = target_grasps_only  # type: ignore[attr-defined]
 
 
