@@ -15,239 +15,49 @@ The run folder holds what a stopped run needs to go on and what a finished one s
 Every augmentation draw comes from (seed, epoch, sample position) and torch's generator state is saved, so a
 resumed run repeats what the uninterrupted one would have done.  A resume is refused when the dataset's
 manifest or the policy differ from the run's: the weights would go on learning something else.
+
+This module is the loop, composing one module per job: training.settings (TrainSettings), training.data (the
+splits and sample sources), training.checkpoints (last.pt: saving, resuming, a finished stage read back),
+training.log (loss.csv and loss.png), training.interrupt (Ctrl-C).
 """
 
 from __future__ import annotations
 
-import contextlib
-import csv
-import hashlib
 import json
 import math
 import os
-import signal
 import statistics
-import threading
 import time
 from collections.abc import Iterator
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 
 import graspsim
 from graspsim import checkpoint as codec
-from graspsim.atomic import replacing, write_failed, write_json
-from graspsim.checkpoint import read_checkpoint
+from graspsim.atomic import write_json
 from graspsim.dataset import store
 from graspsim.errors import SpecError
 from graspsim.registry import PolicyEntry, TrainingRecipe, policy_entry
-from graspsim.training.samples import (
-    Augmentation,
-    SampleSource,
-    SampleSpec,
-    steps_per_epoch,
-    training_batch,
-    validation_batches,
+from graspsim.training.checkpoints import (
+    Progress,
+    load_checkpoint,
+    load_finished_stage,
+    restore_resume,
+    run_identity,
+    save_atomically,
+    save_resume,
+    tell_steps_per_epoch,
 )
+from graspsim.training.data import batch_to_device, check_lights, sample_sources
+from graspsim.training.interrupt import InterruptRequest
+from graspsim.training.log import LossLog, last_epoch_loss, plot_losses
+from graspsim.training.samples import steps_per_epoch, training_batch, validation_batches
+from graspsim.training.settings import TrainSettings, manifest_sha256
 
 SHIP_LIMIT_BYTES = codec.SHIP_LIMIT_BYTES  # a shipped checkpoint stays under 10 MB (graspsim.checkpoint's codecs)
-
-
-@dataclass(frozen=True)
-class TrainSettings:
-    """One `graspsim train` run.  stop_after_steps stops (after a save) once that many steps are done: a
-    run cut short on purpose, as tests and timing commands need."""
-
-    policy: str
-    data: Path
-    epochs: int
-    out: Path
-    lights: tuple[str, ...] = ("normal",)
-    augmentation: Augmentation = field(default_factory=Augmentation)
-    resume: bool = False
-    batch_size: int | None = None
-    limit_scenes: int | None = None
-    split: str = "image"
-    seed: int = 0
-    threads: int | None = None
-    save_every_s: float = 180.0
-    checkpoint: Path | None = None  # a second place for the shippable checkpoint (graspsim/assets/weights/NAME.pt)
-    val_scenes: int = 16
-    half: bool | None = None  # True: ship float16; None: the first codec whose file fits SHIP_LIMIT_BYTES
-    cache_gb: float = 4.0
-    device: str = "cpu"
-    command: str = ""
-    progress: bool = True
-    stop_after_steps: int | None = None
-    focus: float = 0.5  # training windows of this share of the input side around the object (1: the whole crop)
-
-
-def manifest_sha256(root: Path) -> str:
-    return hashlib.sha256((Path(root) / store.MANIFEST).read_bytes()).hexdigest()
-
-
-def _atomic_save(payload: dict[str, Any], path: Path) -> None:
-    """Through a rename (graspsim.atomic): a kill or a full disk while saving keeps the previous file."""
-    with replacing(path, hint=f"the previous {path.name} is kept") as tmp:
-        torch.save(payload, tmp)
-
-
-def _state_dict(module: torch.nn.Module) -> dict[str, torch.Tensor]:
-    """A contiguous float32 CPU copy (channels-last weights would save strided): what last.pt resumes from."""
-    return codec.encode_module(module, "float32")
-
-
-def focus_side(module: torch.nn.Module, channels: int, size: int, fraction: float, device: str = "cpu") -> int:
-    """The largest side up to fraction x size whose input the module maps to maps of the same side (GG-CNN's
-    strides fit 144 but not 150): the training window of --focus."""
-    was_training = module.training
-    module.eval()
-    try:
-        for side in range(max(8, int(round(fraction * size))), 7, -1):
-            with torch.no_grad():
-                try:
-                    out = module(torch.zeros(1, channels, side, side, device=device))
-                except (RuntimeError, ValueError):
-                    continue
-            if tuple(out[0].shape[-2:]) == (side, side):
-                return side
-    finally:
-        module.train(was_training)
-    return size
-
-
-def tell_steps_per_epoch(optimiser: torch.optim.Optimizer, steps: int) -> None:
-    """An optimiser whose schedule counts epochs (set_steps_per_epoch, e.g. BCMFN's) learns the run's epoch."""
-    setter = getattr(optimiser, "set_steps_per_epoch", None)
-    if callable(setter):
-        setter(int(steps))
-
-
-def load_checkpoint(path: Path) -> dict[str, Any]:
-    """A checkpoint or resume file: tensors and plain data only (graspsim.checkpoint.read_checkpoint), a damaged
-    one refused in one sentence without torch's advice to load it unsafely."""
-    if not Path(path).exists():
-        raise SpecError("command line", "--resume", str(path), "has no last.pt to resume from")
-    return read_checkpoint(path)
-
-
-class LossLog:
-    """loss.csv, kept in memory as well for the plot; a resumed run drops the rows after its last save."""
-
-    def __init__(self, path: Path, keep_until_step: int | None) -> None:
-        self.path = path
-        self.rows: list[dict[str, Any]] = []
-        self.fields: list[str] | None = None
-        if keep_until_step is not None and path.is_file():
-            with path.open(newline="") as f:
-                reader = csv.DictReader(f)
-                self.fields = list(reader.fieldnames or [])
-                self.rows = [r for r in reader if int(r["step"]) <= keep_until_step]
-            self._rewrite()
-        elif path.exists():
-            path.unlink()
-
-    def _rewrite(self) -> None:
-        with replacing(self.path) as tmp, tmp.open("w", newline="") as f:
-            writer = csv.DictWriter(f, self.fields or [])
-            writer.writeheader()
-            writer.writerows(self.rows)
-
-    def add(self, split: str, epoch: int, step: int, losses: dict[str, float], seconds: float) -> None:
-        row = {"split": split, "epoch": epoch, "step": step, **losses, "seconds": round(seconds, 3)}
-        if self.fields is None:
-            self.fields = list(row)
-            self._rewrite()
-        self.rows.append(row)
-        try:  # an append stays an append: a row at a time
-            with self.path.open("a", newline="") as f:
-                csv.DictWriter(f, self.fields, extrasaction="ignore").writerow(row)
-        except OSError as exc:
-            raise write_failed(self.path, exc, "the rows written before are kept", "append to") from None
-
-    def series(self, split: str) -> tuple[list[int], list[float]]:
-        chosen = [r for r in self.rows if r["split"] == split]
-        return [int(r["step"]) for r in chosen], [float(r["loss"]) for r in chosen]
-
-
-def plot_losses(log: LossLog, path: Path, title: str) -> None:
-    """Training loss per step (and its running mean) and validation loss per epoch, against step."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    from matplotlib import pyplot as plt
-
-    steps, losses = log.series("train")
-    val_steps, val_losses = log.series("validation")
-    fig, ax = plt.subplots(figsize=(7, 4), dpi=100)
-    if steps:
-        ax.plot(steps, losses, color="tab:blue", alpha=0.3, linewidth=0.8, label="training (per step)")
-        window = max(1, min(50, len(losses) // 10))
-        running = np.convolve(losses, np.ones(window) / window, mode="valid")
-        ax.plot(steps[window - 1 :], running, color="tab:blue", label=f"training (mean of {window})")
-    if val_steps:
-        ax.plot(val_steps, val_losses, "o-", color="tab:orange", label="validation (unaugmented)")
-    values = losses + val_losses
-    if values and min(values) > 0 and max(values) > 10 * min(values):
-        ax.set_yscale("log")
-    ax.set_xlabel("step")
-    ax.set_ylabel("loss")
-    ax.set_title(title, fontsize=9)
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    try:
-        with replacing(path) as tmp:
-            fig.savefig(tmp)
-    finally:
-        plt.close(fig)
-
-
-@dataclass
-class Progress:
-    """Where a run stands: the next epoch and step in it, steps done, training seconds so far."""
-
-    epoch: int = 0
-    step_in_epoch: int = 0
-    global_step: int = 0
-    seconds: float = 0.0
-    step_ms_per_sample: list[float] = field(default_factory=list)  # the whole step: batch making included
-    data_ms_per_sample: list[float] = field(default_factory=list)  # making the batch alone
-    cpu_ms_per_sample: list[float] = field(default_factory=list)  # the process's CPU time per sample: on a
-    # shared machine, / threads is what the step would take on idle cores
-
-
-def _scenes(dataset: store.Dataset, settings: TrainSettings) -> tuple[list[int], list[int]]:
-    train = dataset.split(settings.split, "train")
-    test = dataset.split(settings.split, "test")
-    if settings.limit_scenes is not None:
-        train = train[: settings.limit_scenes]
-    if not train:
-        raise SpecError(str(dataset.root), f"split.{settings.split}.train", "[]", "has no complete scene to train on")
-    return train, test[: settings.val_scenes]
-
-
-def _check_lights(dataset: store.Dataset, lights: tuple[str, ...]) -> None:
-    for level in lights:
-        if level not in dataset.lights:
-            raise SpecError(
-                "command line", "--lights", level, f"the dataset has {', '.join(dataset.lights)} (its manifest.json)"
-            )
-
-
-def _batch_to(batch: dict[str, Any], device: str) -> dict[str, Any]:
-    """Tensors to the device; the input in channels-last layout, which runs these convolutions ~2x faster on CPU."""
-    out = {}
-    for key, value in batch.items():
-        if isinstance(value, torch.Tensor):
-            value = value.to(device)
-            if value.ndim == 4 and key in ("x", "reference"):
-                value = value.contiguous(memory_format=torch.channels_last)
-        out[key] = value
-    return out
 
 
 def _scalars(losses: dict[str, torch.Tensor]) -> dict[str, float]:
@@ -267,7 +77,7 @@ class TrainingRun:
         self.name = name
         self.dataset = store.Dataset.open(settings.data)
         self.manifest_sha256 = manifest_sha256(settings.data)
-        _check_lights(self.dataset, settings.lights)
+        check_lights(self.dataset, settings.lights)
         self.batch_size = settings.batch_size or recipe.batch_size
         self.modules = {"state_dict": recipe.module, **recipe.trainable}
         for module in self.modules.values():
@@ -275,44 +85,16 @@ class TrainingRun:
         parameters = [p for m in self.modules.values() for p in m.parameters() if p.requires_grad]
         self.optimiser = recipe.optimiser(parameters)
         self.extras = recipe.checkpoint_extras() if recipe.checkpoint_extras else {}
-        spec = SampleSpec(
-            input_kind=recipe.input_kind,
-            size=recipe.input_size,
-            needs=frozenset(recipe.needs),
-            centre_rgb=bool(getattr(recipe.module, "graspsim_rgb_centred", True)),
-            input_fn=recipe.input_fn,
-            classes=tuple(self.extras["classes"]) if self.extras.get("classes") else None,
-            grasp_filter=recipe_grasp_filter(recipe),
-        )
-        train, test = _scenes(self.dataset, settings)
-        cache = settings.cache_gb * 1e9
-        self.train = SampleSource(self.dataset, train, spec, settings.lights, settings.augmentation, cache)
-        if settings.focus < 1.0:  # training windows around the object; validation sees the whole crop
-            channels = int(self.train.sample(0, None)["x"].shape[0])
-            side = focus_side(recipe.module, channels, recipe.input_size, settings.focus, settings.device)
-            self.train.spec = replace(spec, focus_side=side)
-        self.validation = SampleSource(self.dataset, test, spec, settings.lights, cache_bytes=cache) if test else None
+        self.train, self.validation = sample_sources(self.dataset, settings, recipe, self.extras)
         self.steps = steps_per_epoch(len(self.train), self.batch_size)
         tell_steps_per_epoch(self.optimiser, self.steps)
         self.progress = Progress()
         self.log: LossLog | None = None
-        self._interrupted = False
+        self.interrupt = InterruptRequest()
 
-    # identity of a run: a resume with another value would train something else
     def identity(self) -> dict[str, Any]:
-        s = self.settings
-        return {
-            "policy": s.policy,
-            "dataset_manifest_sha256": self.manifest_sha256,
-            "seed": s.seed,
-            "batch_size": self.batch_size,
-            "split": s.split,
-            "lights": list(s.lights),
-            "limit_scenes": s.limit_scenes,
-            "focus": s.focus,
-            # a dataset still being generated gains scenes under the same manifest: the scene list itself
-            "train_scenes_sha256": hashlib.sha256(json.dumps(self.train.scenes).encode()).hexdigest(),
-        }
+        """What a resume must share with this run (training.checkpoints.run_identity)."""
+        return run_identity(self.settings, self.manifest_sha256, self.batch_size, self.train.scenes)
 
     def batch(self, epoch: int, step: int) -> dict[str, Any]:
         """Training batch `step` of `epoch`, as the run draws it (the same every time it is asked)."""
@@ -348,59 +130,16 @@ class TrainingRun:
         }
 
     def save_resume(self) -> None:
+        """RUN_DIR/last.pt: the float32 weights, the "training" block and all --resume needs."""
         payload = codec.encode_payload(self._settings_payload(), self.modules, "float32")
-        payload["training"] = self.training_block(self._last_epoch_loss())
-        payload["optimiser_state"] = self.optimiser.state_dict()
-        payload["rng_state"] = torch.get_rng_state()
-        p = self.progress
-        payload["resume"] = {
-            **self.identity(),
-            "epoch": p.epoch,
-            "step_in_epoch": p.step_in_epoch,
-            "global_step": p.global_step,
-            "seconds": p.seconds,
-            "step_ms_per_sample": p.step_ms_per_sample[-2000:],
-            "data_ms_per_sample": p.data_ms_per_sample[-2000:],
-            "cpu_ms_per_sample": p.cpu_ms_per_sample[-2000:],
-        }
-        _atomic_save(payload, self.run_dir / "last.pt")
+        payload["training"] = self.training_block(last_epoch_loss(self.log))
+        save_resume(self.run_dir / "last.pt", payload, self.optimiser, self.identity(), self.progress)
 
     def restore(self) -> None:
         """Everything --resume needs from last.pt, refused when the run would be another one."""
-        path = self.run_dir / "last.pt"
-        saved = load_checkpoint(path)
-        resume = saved.get("resume", {})
-        for key, value in self.identity().items():
-            if resume.get(key) != value:
-                raise SpecError(
-                    str(path),
-                    key,
-                    str(resume.get(key))[:80],
-                    f"differs from this run's {value!r}: cannot --resume"
-                    " (train into another --out, or resume with the run's own settings)",
-                )
-        for key, module in self.modules.items():
-            module.load_state_dict(codec.decode_state_dict(saved[key]))
-        self.optimiser.load_state_dict(saved["optimiser_state"])
-        tell_steps_per_epoch(self.optimiser, self.steps)  # before the first step of the resumed run
-        torch.set_rng_state(saved["rng_state"])
-        self.progress = Progress(
-            epoch=int(resume["epoch"]),
-            step_in_epoch=int(resume["step_in_epoch"]),
-            global_step=int(resume["global_step"]),
-            seconds=float(resume["seconds"]),
-            step_ms_per_sample=[float(x) for x in resume.get("step_ms_per_sample", [])],
-            data_ms_per_sample=[float(x) for x in resume.get("data_ms_per_sample", [])],
-            cpu_ms_per_sample=[float(x) for x in resume.get("cpu_ms_per_sample", [])],
+        self.progress = restore_resume(
+            self.run_dir / "last.pt", self.identity(), self.modules, self.optimiser, self.steps
         )
-
-    def _last_epoch_loss(self) -> float | None:
-        """The mean training loss over the last completed (or current) epoch's logged steps."""
-        rows = [r for r in (self.log.rows if self.log else []) if r["split"] == "train"]
-        if not rows:
-            return None
-        last = int(rows[-1]["epoch"])
-        return statistics.fmean(float(r["loss"]) for r in rows if int(r["epoch"]) == last)
 
     def _set_mode(self, train: bool) -> None:
         for module in self.modules.values():
@@ -408,7 +147,7 @@ class TrainingRun:
 
     def train_step(self, batch: dict[str, Any]) -> dict[str, float]:
         self._set_mode(True)
-        losses = self.recipe.loss(_batch_to(batch, self.settings.device))
+        losses = self.recipe.loss(batch_to_device(batch, self.settings.device))
         self.optimiser.zero_grad(set_to_none=True)
         losses["loss"].backward()
         self.optimiser.step()
@@ -424,7 +163,7 @@ class TrainingRun:
         with torch.no_grad():
             for batch in validation_batches(self.validation, self.batch_size):
                 n = len(batch["light"])
-                for key, value in _scalars(self.recipe.loss(_batch_to(batch, self.settings.device))).items():
+                for key, value in _scalars(self.recipe.loss(batch_to_device(batch, self.settings.device))).items():
                     totals[key] = totals.get(key, 0.0) + value * n
                 count += n
         self._set_mode(True)
@@ -435,12 +174,12 @@ class TrainingRun:
         settings, "training"."""
         chosen = "float16" if self.settings.half else None
         payload = codec.encode_payload(self._settings_payload(), self.modules, chosen, SHIP_LIMIT_BYTES)
-        payload["training"] = self.training_block(self._last_epoch_loss())
+        payload["training"] = self.training_block(last_epoch_loss(self.log))
         path = self.run_dir / f"{self.name}.pt"
-        _atomic_save(payload, path)
+        save_atomically(payload, path)
         if self.settings.checkpoint is not None and self.name == self.settings.policy:
             Path(self.settings.checkpoint).parent.mkdir(parents=True, exist_ok=True)
-            _atomic_save(payload, Path(self.settings.checkpoint))
+            save_atomically(payload, Path(self.settings.checkpoint))
         return path
 
     def summary(self, validation: dict[str, float] | None) -> dict[str, Any]:
@@ -462,7 +201,7 @@ class TrainingRun:
             "data_ms_per_sample_median": median(p.data_ms_per_sample),
             "cpu_ms_per_sample_median": median(p.cpu_ms_per_sample),
             "threads": torch.get_num_threads(),
-            "training": self.training_block(self._last_epoch_loss()),
+            "training": self.training_block(last_epoch_loss(self.log)),
             "last_validation": validation,
         }
 
@@ -492,7 +231,7 @@ class TrainingRun:
             if time.monotonic() - self._last_save >= s.save_every_s:
                 self.save_resume()
                 self._last_save = time.monotonic()
-            if self._interrupted or (s.stop_after_steps is not None and p.global_step >= s.stop_after_steps):
+            if self.interrupt.requested or (s.stop_after_steps is not None and p.global_step >= s.stop_after_steps):
                 self.save_resume()
                 return False
         return True
@@ -511,26 +250,6 @@ class TrainingRun:
         )
         plot_losses(self.log, self.run_dir / "loss.png", title)
         return validation
-
-    @contextlib.contextmanager
-    def _stop_on_interrupt(self) -> Iterator[None]:
-        """A first Ctrl-C ends the run after the current step, saved (a save in the middle of an optimiser step
-        would resume from weights its step counter does not describe); a second one stops at once."""
-        self._interrupted = False
-        if threading.current_thread() is not threading.main_thread():
-            yield
-            return
-
-        def handler(signum: int, frame: Any) -> None:
-            if self._interrupted:
-                raise KeyboardInterrupt
-            self._interrupted = True
-
-        previous = signal.signal(signal.SIGINT, handler)
-        try:
-            yield
-        finally:
-            signal.signal(signal.SIGINT, previous)
 
     def run(self) -> dict[str, Any]:
         """Train to settings.epochs (from last.pt with --resume), ship NAME.pt, write run.json."""
@@ -560,7 +279,7 @@ class TrainingRun:
             dynamic_ncols=True,
         )
         finished = False
-        with self._stop_on_interrupt():
+        with self.interrupt.listening():
             try:
                 while self.progress.epoch < s.epochs:
                     if not self._steps(bar):
@@ -569,39 +288,13 @@ class TrainingRun:
                 finished = self.progress.epoch >= s.epochs
             finally:
                 bar.close()
-        if self._interrupted:
+        if self.interrupt.requested:
             raise KeyboardInterrupt(f"saved {self.run_dir / 'last.pt'} at step {self.progress.global_step}")
         summary = {**self.summary(validation), "finished": finished}
         if finished:
             summary["checkpoint"] = str(self.ship())
         write_json(self.run_dir / "run.json", summary, indent=1)
         return summary
-
-
-def recipe_grasp_filter(recipe: TrainingRecipe) -> Any:
-    """Which positive grasps a recipe learns: its `grasp_filter` field, else its input_fn's `grasp_filter`
-    attribute, else None (all of them).  grasp_filter(grasp label, scene labels) -> bool."""
-    chosen = getattr(recipe, "grasp_filter", None)
-    return chosen if chosen is not None else getattr(recipe.input_fn, "grasp_filter", None)
-
-
-def load_finished_stage(settings: TrainSettings, stage: TrainingRecipe, folder: Path) -> None:
-    """A finished stage's trained weights into its modules, in place (the later stages hold those objects):
-    last.pt's float32 copy, saved at its last epoch's end, refused when it was trained on another dataset."""
-    path = folder / "last.pt"
-    saved = load_checkpoint(path)
-    resume = saved.get("resume", {})
-    expected = {"policy": settings.policy, "dataset_manifest_sha256": manifest_sha256(settings.data)}
-    for key, value in expected.items():
-        if resume.get(key) != value:
-            raise SpecError(
-                str(path), key, str(resume.get(key))[:80], f"differs from this run's {value!r}: cannot --resume"
-            )
-    for key, module in {"state_dict": stage.module, **stage.trainable}.items():
-        if key not in saved:
-            raise SpecError(str(path), key, "missing", "the finished stage's last.pt lacks these weights")
-        module.load_state_dict(codec.decode_state_dict(saved[key]))
-        module.to(settings.device, memory_format=torch.channels_last)  # where a stage trained here would be
 
 
 def _stage_runs(settings: TrainSettings, entry: PolicyEntry, recipe: TrainingRecipe) -> Iterator[TrainingRun]:
@@ -632,3 +325,12 @@ def train(settings: TrainSettings) -> dict[str, Any]:
         if not summary["finished"]:
             break
     return summary
+
+
+__all__ = [
+    "SHIP_LIMIT_BYTES",
+    "TrainSettings",
+    "TrainingRun",
+    "load_checkpoint",
+    "train",
+]
