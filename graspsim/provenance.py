@@ -36,20 +36,34 @@ _SHOWN_FLAGS = 6
 ARITHMETIC_FLAG_PREFIXES = ("sse", "ssse", "avx", "fma", "f16c", "amx", "bmi", "adx", "vaes", "vpclmul", "gfni")
 
 
-def _version(package: str) -> str | None:
+def package_version(package: str) -> str | None:
+    """An installed distribution's version from its metadata (without importing it: torch takes seconds), None
+    where it is not installed."""
     try:
         return importlib.metadata.version(package)
     except importlib.metadata.PackageNotFoundError:
         return None
 
 
-def _cpu() -> dict[str, Any]:
-    """The CPU's model name and flags from /proc/cpuinfo (Linux); where the file is missing, platform's words."""
+def _cpuinfo() -> dict[str, str]:
+    """The first CPU's fields of /proc/cpuinfo (Linux); none where the file is missing."""
     fields: dict[str, str] = {}
     with contextlib.suppress(OSError):
         for line in Path("/proc/cpuinfo").read_text().splitlines():
             key, _, value = line.partition(":")
             fields.setdefault(key.strip(), value.strip())
+    return fields
+
+
+def cpu_model() -> str:
+    """The CPU's model name from /proc/cpuinfo; where it has none, platform's words for the processor (or, last,
+    the machine type): never empty, for a line a person reads (graspsim bench)."""
+    return _cpuinfo().get("model name") or platform.processor() or platform.machine()
+
+
+def _cpu() -> dict[str, Any]:
+    """The CPU's model name and flags from /proc/cpuinfo (Linux); where the file is missing, platform's words."""
+    fields = _cpuinfo()
     flags = sorted(fields["flags"].split()) if "flags" in fields else None
     return {"model": fields.get("model name") or platform.processor() or None, "flags": flags}
 
@@ -58,7 +72,7 @@ def machine() -> dict[str, Any]:
     """Where outcomes are made now: the versions of OUTCOME_PACKAGES (None where absent), Python, the platform,
     the CPU's model and flags."""
     return {
-        "versions": {name: _version(name) for name in OUTCOME_PACKAGES},
+        "versions": {name: package_version(name) for name in OUTCOME_PACKAGES},
         "python": platform.python_version(),
         "platform": platform.platform(),
         "cpu": _cpu(),
@@ -118,4 +132,4 @@ def resume_note(path: str | Path, differences: list[str]) -> str:
     )
 
 
-__all__ = ["OUTCOME_PACKAGES", "machine", "machine_differences", "resume_note"]
+__all__ = ["OUTCOME_PACKAGES", "cpu_model", "machine", "machine_differences", "package_version", "resume_note"]

@@ -19,7 +19,7 @@ from graspsim.errors import SpecError
 from graspsim.policy import PolicyRef
 from graspsim.protocol.request import RunRequest
 from graspsim.report.collect import cells, find_run_dirs, load_runs
-from graspsim.report.stats import mcnemar_exact
+from graspsim.report.pairing import mcnemar_exact
 
 OBJECTS = ("box_cube_45", "sphere_ball_60")
 

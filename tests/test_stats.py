@@ -16,12 +16,11 @@ import pytest
 from scipy import stats
 
 from graspsim.cli import main
+from graspsim.report.pairing import PairedTable, mcnemar_exact
 from graspsim.report.stats import (
-    PairedTable,
     discordance_range,
     exact_mcnemar_power,
     independent_discordance,
-    mcnemar_exact,
     paired_attempts,
     paired_difference_interval,
     unpaired_attempts,

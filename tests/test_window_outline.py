@@ -12,7 +12,7 @@ import pytest
 
 from graspsim.grasp import GraspPrediction
 from graspsim.report.html import GalleryItem, gallery_note
-from graspsim.report.strip import WINDOW_COLOUR, _overhead_panel, compose_strip, draw_network_window
+from graspsim.report.strip import WINDOW_COLOUR, compose_strip, draw_network_window, overhead_panel
 from graspsim.report.video import AttemptVideo
 
 GREY = 120
@@ -79,7 +79,7 @@ def test_without_a_window_nothing_is_outlined(tmp_path):
     assert np.array_equal(
         panel, _strip_panel({**record, "prediction": {**record["prediction"], "window": None}}, tmp_path)
     )
-    assert not _is_window(_overhead_panel(_view(), {"prediction": None}, FRAME_H)).any()
+    assert not _is_window(overhead_panel(_view(), {"prediction": None}, FRAME_H)).any()
 
 
 def test_a_window_past_the_border_is_clipped_not_drawn_along_it():

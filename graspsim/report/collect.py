@@ -16,7 +16,7 @@ from typing import Any
 
 from graspsim.errors import SpecError
 from graspsim.records import ATTEMPTS_FILE, RUN_FILE, SUMMARY_FILE, RunFiles, identity_of, read_journal
-from graspsim.report.summary import _rate, config_differences, summarise
+from graspsim.report.summary import config_differences, rate_with_interval, summarise
 
 LEVEL_ORDER = ("normal", "A", "B", "C", "D")  # the order every table and plot puts light levels in
 CELL_FIELDS = ("light", "light_scale", "perturbations")  # config fields that make a sweep's cells, not its setup
@@ -207,7 +207,7 @@ class Cell:
     @property
     def rate(self) -> dict[str, Any]:
         """attempts, successes, rate, ci95 (Wilson), as summary.json gives them."""
-        return _rate(self.successes, self.attempts)
+        return rate_with_interval(self.successes, self.attempts)
 
 
 def cells(runs: list[Run]) -> dict[tuple[str, str], Cell]:

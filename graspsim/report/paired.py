@@ -1,5 +1,6 @@
 """Two runs compared attempt by attempt (`graspsim compare`): are they paired, what changed between them, the
-paired table, the exact McNemar test, the difference's interval, and the attempts whose outcome flipped.
+paired table, the exact McNemar test, the difference's interval, and the attempts whose outcome flipped (the
+table, the flips and the test are graspsim.report.pairing's, shared with `graspsim check`).
 
 Two runs are paired when attempt i of each saw the same scene: the same seed and the same config but for
 what the comparison is about (the policy, the light level and scale, the interferences), so attempt i drew
@@ -9,21 +10,15 @@ the same layout in both (DESIGN.md section 5).  Anything else that differs is re
 from __future__ import annotations
 
 import shlex
-from dataclasses import dataclass
 from typing import Any
 
 from graspsim.errors import SpecError
 from graspsim.provenance import machine_differences
 from graspsim.records import flatten
 from graspsim.report.collect import CELL_FIELDS, Run
-from graspsim.report.stats import (
-    MCNEMAR_METHOD,
-    NEWCOMBE_METHOD,
-    PairedTable,
-    mcnemar_exact,
-    paired_difference_interval,
-)
-from graspsim.report.summary import _rate
+from graspsim.report.pairing import MCNEMAR_METHOD, Flip, mcnemar_exact, outcomes_by_index, pair_outcomes
+from graspsim.report.stats import NEWCOMBE_METHOD, paired_difference_interval
+from graspsim.report.summary import rate_with_interval
 
 # config paths (below config.) a paired comparison may differ in: the light and the interferences
 VARYING_CONFIG = tuple(f"{section}.{name}" for section, name in (("scene", "light"), ("scene", "light_scale")))
@@ -91,46 +86,12 @@ def _scene_of(record: dict[str, Any]) -> dict[str, Any]:
     return scenario
 
 
-@dataclass(frozen=True)
-class Flip:
-    """One attempt whose success differs between the runs."""
-
-    index: int
-    target: str
-    category_a: str
-    category_b: str
-
-    @property
-    def failed_in(self) -> str:
-        """Which run the attempt failed in: "A" or "B"."""
-        return "B" if self.category_a == "success" else "A"
-
-
 def compare_runs(run_a: Run, run_b: Run) -> dict[str, Any]:
     """The paired comparison as JSON-ready data (what `graspsim compare --json` prints)."""
     common = check_paired(run_a, run_b)
-    rec_a = {int(r["index"]): r for r in run_a.records}
-    rec_b = {int(r["index"]): r for r in run_b.records}
-    success_a = [bool(rec_a[i]["outcome"]["success"]) for i in common]
-    success_b = [bool(rec_b[i]["outcome"]["success"]) for i in common]
-    pairs = list(zip(success_a, success_b, strict=True))
-    table = PairedTable(
-        both=pairs.count((True, True)),
-        only_a=pairs.count((True, False)),
-        only_b=pairs.count((False, True)),
-        neither=pairs.count((False, False)),
-    )
+    pairing = pair_outcomes(outcomes_by_index(run_a.records), outcomes_by_index(run_b.records), common)
+    table = pairing.table
     estimate, low, high = paired_difference_interval(table)
-    flips = [
-        Flip(i, str((rec_a[i].get("scenario") or {}).get("target", "?")), _category(rec_a[i]), _category(rec_b[i]))
-        for i, (sa, sb) in zip(common, pairs, strict=True)
-        if sa != sb
-    ]
-    changed = sum(
-        1
-        for i, pair in zip(common, pairs, strict=True)
-        if pair == (False, False) and _category(rec_a[i]) != _category(rec_b[i])
-    )
     return {
         "a": _side(run_a, table.a_successes, table.n),
         "b": _side(run_b, table.b_successes, table.n),
@@ -142,8 +103,8 @@ def compare_runs(run_a: Run, run_b: Run) -> dict[str, Any]:
         "difference": {"b_minus_a": estimate, "ci95": [low, high], "method": NEWCOMBE_METHOD},
         "mcnemar": {"p_value": mcnemar_exact(table.only_a, table.only_b), "discordant": table.discordant},
         "mcnemar_method": MCNEMAR_METHOD,
-        "flips": [_flip_json(f, run_a, run_b) for f in flips],
-        "failures_changed_category": changed,
+        "flips": [_flip_json(f, run_a, run_b) for f in pairing.flips],
+        "failures_changed_category": pairing.failures_changed_category,
         "machine_differences": machines_differ(run_a, run_b),
     }
 
@@ -156,16 +117,12 @@ def machines_differ(run_a: Run, run_b: Run) -> list[str]:
     return machine_differences(run_a.machine, run_b.machine, there="in A", now="in B")
 
 
-def _category(record: dict[str, Any]) -> str:
-    return str(record["outcome"]["category"])
-
-
 def _side(run: Run, successes: int, n: int) -> dict[str, Any]:
     return {
         "dir": str(run.path),
         "label": run.label,
         "finished_attempts": len(run.records),
-        **_rate(successes, n),
+        **rate_with_interval(successes, n),
     }
 
 
@@ -240,4 +197,4 @@ def format_comparison(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["VARYING_CONFIG", "Flip", "check_paired", "compare_runs", "format_comparison", "machines_differ", "varied"]
+__all__ = ["VARYING_CONFIG", "check_paired", "compare_runs", "format_comparison", "machines_differ", "varied"]

@@ -1,14 +1,15 @@
 """Contact sheets of one scene under several light levels (`graspsim render`).
 
-compose_light_sheet composes observations it is given: graspsim.studies.inspect.capture_light_levels takes
-them with a Rig.
+compose_light_sheet composes the LightCaptures it is given: graspsim.studies.inspect.capture_light_levels takes
+them with a Rig (the type is here, so the report imports nothing of the studies built on it).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import cv2
 import numpy as np
@@ -17,10 +18,17 @@ from graspsim.report.labels import draw_label, text_size
 from graspsim.sensors.observation import Observation
 from graspsim.world import WORK_AREA_HALF_XY
 
-if TYPE_CHECKING:
-    from graspsim.studies.inspect import LightCapture
-
 TILE_W = 320
+
+
+@dataclass(frozen=True)
+class LightCapture:
+    """One light level's observation of a scene, and the same images with each interference applied."""
+
+    level: str
+    observation: Observation
+    perturbed: tuple[tuple[str, float, np.ndarray], ...]  # (name, value, RGB)
+    objects_top_m: float = math.nan  # the highest object top above the desk: where the depth colours start
 
 
 def flat_table_patch(obs: Observation, target_xy: np.ndarray, half: int = 16) -> np.ndarray:

@@ -1,13 +1,9 @@
-"""The statistics of comparing runs: paired tables, the exact McNemar test, the paired difference's interval,
-and how many attempts a comparison needs.
+"""The statistics of comparing runs: the paired difference's interval, and how many attempts a comparison needs
+(the paired table and the exact McNemar test are graspsim.report.pairing's, shared with `graspsim check`).
 
 Two runs on the same scene seeds are paired: attempt i of both saw the same layout, so the question is how
 often the outcome changed, not how two independent samples differ.  Methods, and why these:
 
-- **Exact McNemar test** (McNemar, "Note on the sampling error of the difference between correlated
-  proportions or percentages", Psychometrika, 1947; exact form: the two-sided binomial test on the
-  discordant pairs, b of b + c at p = 1/2): exact at any count, where the chi-square form is poor under ~25
-  discordant pairs, the usual case for a few hundred attempts of two similar policies.
 - **Newcombe's hybrid score interval for a paired difference** (method 10 of Newcombe, "Improved confidence
   intervals for the difference between binomial proportions based on paired data", Statistics in Medicine,
   1998): the two rates' Wilson intervals combined with the pairs' phi correlation (the n/2 correction of the
@@ -27,51 +23,16 @@ from dataclasses import dataclass
 
 from scipy import stats
 
+from graspsim.report.pairing import PairedTable
 from graspsim.report.summary import wilson_interval
 
 Z_DEFAULT_CONFIDENCE = 0.95
 NEWCOMBE_METHOD = "Newcombe's hybrid score interval for paired proportions, method 10 of Newcombe 1998"
-MCNEMAR_METHOD = "exact McNemar test: two-sided binomial test of the discordant attempts at p = 1/2"
 
 
 def z_of(confidence: float) -> float:
     """The two-sided standard normal quantile for a confidence level (1.96 for 0.95)."""
     return float(stats.norm.ppf(0.5 + confidence / 2))
-
-
-@dataclass(frozen=True)
-class PairedTable:
-    """The 2 x 2 table of paired outcomes: both succeeded, only A, only B, neither."""
-
-    both: int
-    only_a: int
-    only_b: int
-    neither: int
-
-    @property
-    def n(self) -> int:
-        return self.both + self.only_a + self.only_b + self.neither
-
-    @property
-    def a_successes(self) -> int:
-        return self.both + self.only_a
-
-    @property
-    def b_successes(self) -> int:
-        return self.both + self.only_b
-
-    @property
-    def discordant(self) -> int:
-        return self.only_a + self.only_b
-
-
-def mcnemar_exact(only_a: int, only_b: int) -> float:
-    """Two-sided exact McNemar p-value: the binomial test of only_a out of the discordant pairs at p = 1/2;
-    1.0 when no pair is discordant (no evidence of any difference)."""
-    discordant = only_a + only_b
-    if discordant == 0:
-        return 1.0
-    return float(stats.binomtest(only_a, discordant, 0.5, alternative="two-sided").pvalue)
 
 
 def _phi(table: PairedTable) -> float:
@@ -216,14 +177,11 @@ def _exact_attempts(start: int, discordant: float, delta: float, alpha: float, p
 
 
 __all__ = [
-    "MCNEMAR_METHOD",
     "NEWCOMBE_METHOD",
-    "PairedTable",
     "SampleSize",
     "discordance_range",
     "exact_mcnemar_power",
     "independent_discordance",
-    "mcnemar_exact",
     "paired_attempts",
     "paired_difference_interval",
     "unpaired_attempts",

@@ -181,7 +181,7 @@ def draw_network_window(
     return True
 
 
-def _overhead_panel(
+def overhead_panel(
     obs_rgb: np.ndarray, record: dict[str, Any], height: int, square: tuple[int, int, int] | None = None
 ) -> np.ndarray:
     """The policy's view with its predicted rectangle drawn on it, `height` pixels high, and the network's
@@ -256,7 +256,7 @@ def compose_strip(
         panels.append(img)
     if policy_view is not None:  # what the policy saw, with its prediction drawn on it
         height = frames[0][1].shape[0] if frames else FRAME_H
-        view = np.ascontiguousarray(_overhead_panel(policy_view, record, height))
+        view = np.ascontiguousarray(overhead_panel(policy_view, record, height))
         draw_label(view, "policy view", 4, 4)
         panels.append(view)
     strip = np.concatenate(panels, axis=1) if panels else np.zeros((FRAME_H, FRAME_W, 3), np.uint8)

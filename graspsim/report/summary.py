@@ -34,7 +34,9 @@ def wilson_interval(successes: int, n: int, z: float = _Z95) -> tuple[float, flo
     return max(0.0, centre - half), min(1.0, centre + half)
 
 
-def _rate(successes: int, n: int) -> dict[str, Any]:
+def rate_with_interval(successes: int, n: int) -> dict[str, Any]:
+    """attempts, successes, the rate (4 digits; None of no attempt) and its Wilson 95 % interval: how every
+    summary, comparison and check states a rate."""
     lo, hi = wilson_interval(successes, n)
     return {
         "attempts": n,
@@ -51,7 +53,7 @@ def _grouped(records: list[dict[str, Any]], key: str) -> dict[str, Any]:
         name = str(scenario.get(key, "unknown"))
         counts[name][0] += int(rec["outcome"]["success"])
         counts[name][1] += 1
-    return {name: _rate(s, n) for name, (s, n) in sorted(counts.items())}
+    return {name: rate_with_interval(s, n) for name, (s, n) in sorted(counts.items())}
 
 
 def _error_line(text: str) -> str:
@@ -82,7 +84,7 @@ def summarise(records: list[dict[str, Any]], identity: dict[str, Any], wall_s: f
         for phase, seconds in (rec.get("timings") or {}).items():
             if isinstance(seconds, (int, float)):  # not the per-phase mj_step breakdown
                 phases[phase].append(seconds)
-    overall = _rate(successes, n)
+    overall = rate_with_interval(successes, n)
     # every rule's threshold the run was scored with, defaults filled in: success's height and hold, the
     # protective stop, the limits that explain a failure as a collision, the shake
     scored = identity["config"].get("scoring", {})

@@ -26,7 +26,7 @@ import numpy as np
 
 from graspsim.config import ScoringConfig
 from graspsim.report.labels import draw_label, label_height, text_size
-from graspsim.report.strip import BANNER_SCALE, _overhead_panel, banner_lines
+from graspsim.report.strip import BANNER_SCALE, banner_lines, overhead_panel
 
 VIDEO_FPS = 25  # frames per second of the MP4; with speed 1, one frame every 40 ms of simulated time
 END_CARD_S = 2.0  # seconds of video the outcome card stays up
@@ -146,7 +146,7 @@ class AttemptVideo:
             h, w = rgb.shape[:2]
             side = min(h, w)
             square = ((w - side) // 2, (h - side) // 2, side)
-        panel = _overhead_panel(rgb, {"prediction": prediction}, self.side_h, square)
+        panel = overhead_panel(rgb, {"prediction": prediction}, self.side_h, square)
         if panel.shape[:2] != (self.side_h, self.panel_w):  # a square cut short by the image's edge
             panel = cv2.resize(panel, (self.panel_w, self.side_h), interpolation=cv2.INTER_AREA)
         panel = np.ascontiguousarray(panel)

@@ -6,7 +6,6 @@ These functions run physics and render; graspsim.report only composes the images
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +16,7 @@ from graspsim.policy import policy_needs
 from graspsim.protocol.attempt import run_attempt
 from graspsim.protocol.rig import Rig
 from graspsim.protocol.seeds import sensor_streams
+from graspsim.report.sheet import LightCapture, compose_light_sheet
 from graspsim.sensors.observation import Light, Observation
 from graspsim.sensors.perturb import apply_perturbations
 from graspsim.world import DESK_TOP_Z
@@ -62,16 +62,6 @@ def capture_attempt_frames(
     return record, frames, (watched.views[0] if watched.views else None)
 
 
-@dataclass(frozen=True)
-class LightCapture:
-    """One light level's observation of a scene, and the same images with each interference applied."""
-
-    level: str
-    observation: Observation
-    perturbed: tuple[tuple[str, float, np.ndarray], ...]  # (name, value, RGB)
-    objects_top_m: float = math.nan  # the highest object top above the desk: where the depth colours start
-
-
 def objects_top_m(rig: Rig) -> float:
     """How far the highest point of any object in the scene is above the desk top (metres)."""
     scene = rig.scene
@@ -111,8 +101,6 @@ def render_light_sheet(
     perturbations: tuple[tuple[str, float], ...] = (),
 ) -> list[dict[str, Any]]:
     """`graspsim render`: capture the levels with the Rig, then compose sheet.png and the per-level files."""
-    from graspsim.report.sheet import compose_light_sheet
-
     captures, target = capture_light_levels(rig, seed, index, levels, perturbations)
     return compose_light_sheet(captures, target, out_dir)
 
@@ -120,7 +108,6 @@ def render_light_sheet(
 __all__ = [
     "FRAME_H",
     "FRAME_W",
-    "LightCapture",
     "capture_attempt_frames",
     "capture_light_levels",
     "objects_top_m",
