@@ -18,25 +18,29 @@ from pathlib import Path
 
 import pytest
 
-from graspsim import cli
-from graspsim.cli import (
-    _attempt_count,
-    _attempt_index,
-    _light_levels,
-    _non_negative_int,
-    _positive_int,
-    _worker_count,
-    build_parser,
-    main,
-)
+from graspsim.cli import build_parser, main
 from graspsim.commands import dataset as dataset_command
 from graspsim.commands import evaluate as evaluate_command
+from graspsim.commands import objects as objects_command
+from graspsim.commands import run as run_command
 from graspsim.commands import train as train_command
-from graspsim.commands.compare import _difference, _fraction
+from graspsim.commands.compare import difference_arg
 from graspsim.commands.dataset import AGREEMENT_INTERRUPTED as AGREEMENT_HINT
 from graspsim.commands.evaluate import INTERRUPTED_HINT as EVALUATE_HINT
+from graspsim.commands.flags import (
+    attempt_count_arg,
+    attempt_index_arg,
+    count_arg,
+    fraction_arg,
+    light_levels_arg,
+    non_negative_float_arg,
+    non_negative_int_arg,
+    positive_float_arg,
+    probability_arg,
+    worker_count_arg,
+)
 from graspsim.commands.train import INTERRUPTED_HINT as TRAIN_HINT
-from graspsim.commands.train import _focus_fraction, _non_negative_float, _positive_float, _probability, _zoom_range
+from graspsim.commands.train import focus_fraction_arg, zoom_range_arg
 from graspsim.paths import PROTOCOLS_DIR
 
 
@@ -90,20 +94,20 @@ FLOAT_CASES: dict[str, tuple[str, ...]] = {
 }
 # bad values by the flag's argparse type
 TYPE_CASES: dict[object, tuple[str, ...]] = {
-    _positive_int: ("abc", "0", "-2", "1.5"),
-    _attempt_count: ("abc", "0", "-2", "1.5", "1000000000"),  # 10^9: more than a million attempts
-    _attempt_index: ("abc", "-1", "2.5", "1000000"),  # no run holds attempt 10^6
-    _worker_count: ("abc", "0", "-2", "1.5", "100000"),  # past 4 per core on any machine
-    _non_negative_int: ("abc", "-1", "2.5"),
+    count_arg: ("abc", "0", "-2", "1.5"),
+    attempt_count_arg: ("abc", "0", "-2", "1.5", "1000000000"),  # 10^9: more than a million attempts
+    attempt_index_arg: ("abc", "-1", "2.5", "1000000"),  # no run holds attempt 10^6
+    worker_count_arg: ("abc", "0", "-2", "1.5", "100000"),  # past 4 per core on any machine
+    non_negative_int_arg: ("abc", "-1", "2.5"),
     float: ("abc",),
-    _light_levels: ("normal,Z", "", "bright"),
-    _positive_float: ("abc", "0", "-1", "nan", "inf"),
-    _non_negative_float: ("abc", "-1", "nan", "inf"),
-    _probability: ("abc", "-0.1", "1.5", "nan"),
-    _focus_fraction: ("abc", "0.05", "1.5", "nan"),
-    _zoom_range: ("abc", "0-1", "1.2-0.9", "0.9-x", "1-inf"),
-    _fraction: ("abc", "0", "1", "-0.5", "nan"),
-    _difference: ("abc", "0", "1", "-1", "nan"),
+    light_levels_arg: ("normal,Z", "", "bright"),
+    positive_float_arg: ("abc", "0", "-1", "nan", "inf"),
+    non_negative_float_arg: ("abc", "-1", "nan", "inf"),
+    probability_arg: ("abc", "-0.1", "1.5", "nan"),
+    focus_fraction_arg: ("abc", "0.05", "1.5", "nan"),
+    zoom_range_arg: ("abc", "0-1", "1.2-0.9", "0.9-x", "1-inf"),
+    fraction_arg: ("abc", "0", "1", "-0.5", "nan"),
+    difference_arg: ("abc", "0", "1", "-1", "nan"),
 }
 # values bad for one command's flag: places that cannot be written, values that exist but not for it
 # (a_file: a file; a_dir: a folder; TINY: the tiny dataset, whose lights are normal and D)
@@ -408,7 +412,7 @@ def test_train_refuses_a_folder_holding_a_run_unless_resumed(tiny, tmp_path, cap
         (train_command, "cmd_train", ["train", "--policy", "ggcnn", "--data", "TINY", "--epochs", "1"], TRAIN_HINT),
         (evaluate_command, "cmd_evaluate", ["evaluate", "--policy", "random", "--data", "TINY"], EVALUATE_HINT),
         (dataset_command, "cmd_agreement", ["dataset", "agreement", "--data", "TINY"], AGREEMENT_HINT),
-        (cli, "cmd_run", ["run", "--policy", "oracle"], "run the same command again to resume"),
+        (run_command, "cmd_run", ["run", "--policy", "oracle"], "run the same command again to resume"),
     ],
     ids=["train", "evaluate", "dataset agreement", "run"],
 )
@@ -429,7 +433,7 @@ def test_an_unexpected_error_is_one_line_unless_debug(monkeypatch, capsys):
     def broken(args):
         raise ZeroDivisionError("a bug in a command")
 
-    monkeypatch.setattr(cli, "cmd_objects", broken)
+    monkeypatch.setattr(objects_command, "cmd_objects", broken)
     assert main(["objects"]) == 1
     err = capsys.readouterr().err
     assert err.strip().splitlines() == [

@@ -12,26 +12,50 @@ import json
 from pathlib import Path
 from typing import Any
 
-from graspsim import cli
-from graspsim.commands.compare import DEFAULT_ALPHA, _fraction
-from graspsim.commands.train import _probability
+from graspsim.commands.common import (
+    checked_policy,
+    image_path,
+    protocol_attempts,
+    run_progress,
+    used_workers,
+    video_path,
+    writable_out,
+)
+from graspsim.commands.compare import DEFAULT_ALPHA
+from graspsim.commands.flags import (
+    POLICY_HELP,
+    add_policy_args,
+    add_video_speed,
+    attempt_count_arg,
+    fraction_arg,
+    non_negative_int_arg,
+    policy_ref,
+    probability_arg,
+    worker_count_arg,
+)
+from graspsim.commands.show import film_one
 from graspsim.errors import SpecError
 from graspsim.policy import PolicyRef, parse_policy_args
 
+COMMANDS = (
+    ("check", "CI: fail when a policy's physical success falls below a committed baseline's; or write one"),
+    ("replay", "re-run one attempt of a baseline exactly and show it (strip, video), as the check's failures list"),
+)
 EXIT_PASS, EXIT_REGRESSION = 0, 1  # usage mistakes exit 2, as every command's (graspsim.cli.main)
 
 
-def add(sub: Any) -> None:
+def register(sub: Any) -> None:
+    """The `check` and `replay` subcommands."""
     _add_check(sub)
     _add_replay(sub)
 
 
 def _add_check(sub: Any) -> None:
-    check = sub.add_parser("check", description=dict(cli.COMMANDS)["check"] + " (exit 0 pass, 1 regression, 2 usage)")
+    check = sub.add_parser("check", description=COMMANDS[0][1] + " (exit 0 pass, 1 regression, 2 usage)")
     check.add_argument(
         "--protocol", required=True, metavar="FILE.toml", help="the protocol file the baseline was made from"
     )
-    cli._add_policy_args(check, None)
+    add_policy_args(check, None)
     check.add_argument(
         "--baseline",
         required=True,
@@ -39,14 +63,14 @@ def _add_check(sub: Any) -> None:
         help="the baseline to compare with (with --update-baseline: the file written)",
     )
     check.add_argument(
-        "--min-rate", type=_probability, default=0.0, metavar="X", help="fail below this success rate (0-1)"
+        "--min-rate", type=probability_arg, default=0.0, metavar="X", help="fail below this success rate (0-1)"
     )
     check.add_argument(
-        "--alpha", type=_fraction, default=DEFAULT_ALPHA, help="fail when the one-sided test's p-value is below it"
+        "--alpha", type=fraction_arg, default=DEFAULT_ALPHA, help="fail when the one-sided test's p-value is below it"
     )
     check.add_argument(
         "--attempts",
-        type=cli._attempt_count,
+        type=attempt_count_arg,
         default=None,
         metavar="N",
         help="attempts to run (default: the protocol's); a baseline holding these indices pairs them",
@@ -59,7 +83,7 @@ def _add_check(sub: Any) -> None:
     )
     check.add_argument(
         "--workers",
-        type=cli._worker_count,
+        type=worker_count_arg,
         default=1,
         metavar="N",
         help="processes running attempts (outcomes do not depend on it)",
@@ -83,13 +107,13 @@ def _add_check(sub: Any) -> None:
 
 
 def _add_replay(sub: Any) -> None:
-    replay = sub.add_parser("replay", description=dict(cli.COMMANDS)["replay"])
+    replay = sub.add_parser("replay", description=COMMANDS[1][1])
     replay.add_argument("baseline", metavar="BASELINE", help="a baseline file (graspsim check --update-baseline)")
     replay.add_argument(
-        "--index", type=cli._non_negative_int, required=True, metavar="I", help="which attempt of the baseline"
+        "--index", type=non_negative_int_arg, required=True, metavar="I", help="which attempt of the baseline"
     )
     replay.add_argument(
-        "--policy", default=None, metavar="SPEC", help=cli.POLICY_HELP + " (default: the baseline's own policy)"
+        "--policy", default=None, metavar="SPEC", help=POLICY_HELP + " (default: the baseline's own policy)"
     )
     replay.add_argument(
         "--policy-arg", action="append", default=[], metavar="KEY=VALUE", help="keyword argument for --policy's factory"
@@ -101,29 +125,29 @@ def _add_replay(sub: Any) -> None:
         metavar="FILE.mp4",
         help="write the attempt's video here (MP4); with --video the strip is drawn only where --out is given",
     )
-    cli._add_video_speed(replay)
+    add_video_speed(replay)
     replay.set_defaults(func=cmd_replay)
 
 
 def _progress(args: argparse.Namespace, out: Path | None, attempts: int) -> tuple[Any, Any, list[Any]]:
-    """The run's progress bar (cli's), told the count the run will hold."""
+    """The run's progress bar (graspsim.commands.common's), told the count the run will hold."""
     shown = argparse.Namespace(attempts=attempts, quiet=args.quiet or args.json)
-    return cli._progress(shown, out or Path("(a temporary folder)"))
+    return run_progress(shown, out or Path("(a temporary folder)"))
 
 
 def cmd_check(args: argparse.Namespace) -> int:
     from graspsim.studies import check
 
-    out = cli.check_out(Path(args.out), "--out", folder=True) if args.out else None
+    out = writable_out(Path(args.out), "--out", folder=True) if args.out else None
     baseline = Path(args.baseline)
-    cli.check_out(baseline, "--baseline", folder=False)
+    writable_out(baseline, "--baseline", folder=False)
     loaded = None if args.update_baseline else check.load_baseline(baseline, flag="--baseline")
     request = _request(args)
     on_start, on_record, bars = _progress(args, out, request.attempts)
     try:
         if args.update_baseline:
             check.refuse_other_protocol(baseline, dict(request.protocol), flag="--baseline")
-        workers = cli.used_workers(args.workers, request.attempts)
+        workers = used_workers(args.workers, request.attempts)
         summary, records = check.run_candidate(request, out, workers, on_record, on_start)
     finally:
         for bar in bars:
@@ -151,8 +175,8 @@ def _request(args: argparse.Namespace) -> Any:
             protocol = protocol.with_overrides({"execution.policy_timeout_s": args.policy_timeout}, "command line")
         except SpecError as exc:
             raise SpecError("command line", "--policy-timeout", exc.value, exc.reason) from None
-    attempts = args.attempts or cli.protocol_attempts(protocol)
-    return protocol.request(cli._policy_ref(args), attempts)
+    attempts = args.attempts or protocol_attempts(protocol)
+    return protocol.request(policy_ref(args), attempts)
 
 
 def _replay_request(args: argparse.Namespace) -> tuple[Any, Any]:
@@ -187,17 +211,17 @@ def cmd_replay(args: argparse.Namespace) -> int:
     from graspsim.report.strip import compose_strip
     from graspsim.studies.inspect import capture_attempt_frames
 
-    video = cli.video_path(args.video) if args.video is not None else None
+    video = video_path(args.video) if args.video is not None else None
     baseline, request = _replay_request(args)
     out = None
     if video is None or args.out:
         name = f"replay-{request.seed}-{args.index}.png"
-        out = cli.check_out(cli.image_path(args.out or ".", name), "--out", folder=False)
-    policy = cli._checked_policy(request.policy, request.config)
+        out = writable_out(image_path(args.out or ".", name), "--out", folder=False)
+    policy = checked_policy(request.policy, request.config)
     if video is None:
         record, frames, view = capture_attempt_frames(Rig(request.config), policy, request.seed, args.index)
     else:
-        record, frames, view = cli._film_one(request, policy, args.index, video, args.video_speed)
+        record, frames, view = film_one(request, policy, args.index, video, args.video_speed)
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
         compose_strip(record, frames, view, out, rules=request.config.scoring)
@@ -208,4 +232,4 @@ def cmd_replay(args: argparse.Namespace) -> int:
     return EXIT_PASS
 
 
-__all__ = ["EXIT_PASS", "EXIT_REGRESSION", "add", "cmd_check", "cmd_replay"]
+__all__ = ["COMMANDS", "EXIT_PASS", "EXIT_REGRESSION", "cmd_check", "cmd_replay", "register"]

@@ -7,62 +7,62 @@ from __future__ import annotations
 import argparse
 import json
 import math
+from pathlib import Path
 from typing import Any
 
-from graspsim import cli
+from graspsim.commands.flags import flag_type, fraction_arg
 from graspsim.errors import SpecError
 
+COMMANDS = (
+    ("compare", "two runs on the same scenes, attempt by attempt: exact McNemar, the difference, what flipped"),
+    ("power", "how many attempts a comparison needs to detect a difference in success rate"),
+)
 DEFAULT_ALPHA = 0.05
 DEFAULT_POWER = 0.8
 
-
-def _fraction(text: str) -> float:
-    """A number strictly between 0 and 1 (a rate, a level, a power, a fraction of attempts)."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number between 0 and 1, got {text!r}") from None
-    if not 0.0 < value < 1.0:
-        raise argparse.ArgumentTypeError(f"must be between 0 and 1 (both excluded), got {text}")
-    return value
+# a non-zero difference of rates, -1 < D < 1 (negative: a drop)
+difference_arg = flag_type(
+    float,
+    lambda value: None if -1.0 < value < 1.0 and value != 0.0 else "must be between -1 and 1 and not 0",
+    "a number between -1 and 1",
+    echo_text=True,
+)
 
 
-def _difference(text: str) -> float:
-    """A non-zero difference of rates, -1 < D < 1 (negative: a drop)."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number between -1 and 1, got {text!r}") from None
-    if not (-1.0 < value < 1.0) or value == 0.0:
-        raise argparse.ArgumentTypeError(f"must be between -1 and 1 and not 0, got {text}")
-    return value
-
-
-def add(sub: Any) -> None:
-    compare = sub.add_parser("compare", description=dict(cli.COMMANDS)["compare"])
+def register(sub: Any) -> None:
+    """The `compare` and `power` subcommands."""
+    compare = sub.add_parser("compare", description=COMMANDS[0][1])
     compare.add_argument("dir_a", metavar="DIR_A", help="the first run directory (A, the reference)")
     compare.add_argument("dir_b", metavar="DIR_B", help="the second run directory (B), on the same scene seeds")
     compare.add_argument("--json", action="store_true", help="print the comparison as JSON instead of text")
     compare.set_defaults(func=cmd_compare)
 
-    power = sub.add_parser("power", description=dict(cli.COMMANDS)["power"])
-    power.add_argument("--rate", type=_fraction, required=True, metavar="P", help="the success rate now (0-1)")
+    power = sub.add_parser("power", description=COMMANDS[1][1])
+    power.add_argument("--rate", type=fraction_arg, required=True, metavar="P", help="the success rate now (0-1)")
     power.add_argument(
-        "--delta", type=_difference, required=True, metavar="D", help="the difference to detect (-0.1: a 10-point drop)"
+        "--delta",
+        type=difference_arg,
+        required=True,
+        metavar="D",
+        help="the difference to detect (-0.1: a 10-point drop)",
     )
     power.add_argument(
         "--paired", action="store_true", help="both runs on the same scenes (compare's McNemar test), not independent"
     )
     power.add_argument(
         "--discordant",
-        type=_fraction,
+        type=fraction_arg,
         default=None,
         metavar="F",
         help="with --paired: the fraction of attempts on which the two policies disagree (default: as if their "
         "outcomes were independent, P(1-P-D) + (P+D)(1-P); the least possible is |D|)",
     )
-    power.add_argument("--alpha", type=_fraction, default=DEFAULT_ALPHA, help="the two-sided test's significance level")
-    power.add_argument("--power", type=_fraction, default=DEFAULT_POWER, help="the chance of detecting the difference")
+    power.add_argument(
+        "--alpha", type=fraction_arg, default=DEFAULT_ALPHA, help="the two-sided test's significance level"
+    )
+    power.add_argument(
+        "--power", type=fraction_arg, default=DEFAULT_POWER, help="the chance of detecting the difference"
+    )
     power.add_argument("--json", action="store_true", help="print the result as JSON instead of text")
     power.set_defaults(func=cmd_power)
 
@@ -73,7 +73,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
     runs = []
     for name, path in (("DIR_A", args.dir_a), ("DIR_B", args.dir_b)):
-        if not is_run_dir(cli.Path(path)):
+        if not is_run_dir(Path(path)):
             raise SpecError("command line", name, path, "is not a run directory (run.json + attempts.jsonl)")
         runs.append(load_run(path))
     result = compare_runs(*runs)

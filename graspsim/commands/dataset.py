@@ -9,39 +9,47 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from graspsim import cli
+from graspsim.commands.common import HelpFormatter, progress_bar, writable_file, writable_out
+from graspsim.commands.flags import (
+    add_config_args,
+    config_from_flags,
+    count_arg,
+    light_levels_arg,
+    non_negative_int_arg,
+    worker_count_arg,
+)
 from graspsim.errors import SpecError
 
+COMMANDS = (("dataset", "make physics-labelled training data (dataset generate), check its labels against the arm"),)
 GENERATE_HELP = "scenes rendered under each light level, their grasps labelled by floating-gripper trials"
 AGREEMENT_HELP = "re-execute labelled grasps on the full arm and count how often its verdict is the label"
 # what `graspsim` says on Ctrl-C (cli.main): the comparison is written only once every grasp is re-executed
 AGREEMENT_INTERRUPTED = "nothing was written (the result is written once every grasp is re-executed)"
 
 
-def add(sub: Any) -> None:
-    dataset = sub.add_parser("dataset", description=dict(cli.COMMANDS)["dataset"])
+def register(sub: Any) -> None:
+    """The `dataset` subcommand and its actions, generate and agreement."""
+    dataset = sub.add_parser("dataset", description=COMMANDS[0][1])
     actions = dataset.add_subparsers(
         dest="dataset_command", required=True, metavar="ACTION", help="generate (make a dataset) or agreement"
     )
     generate = actions.add_parser("generate", description=GENERATE_HELP, help=GENERATE_HELP)
-    cli._add_config_args(generate, "dataset")
-    generate.add_argument("--scenes", type=cli._positive_int, required=True, metavar="N", help="scenes to make")
+    add_config_args(generate, "dataset")
+    generate.add_argument("--scenes", type=count_arg, required=True, metavar="N", help="scenes to make")
     generate.add_argument(
-        "--lights", type=cli._light_levels, default="normal", help="comma-separated light levels rendered per scene"
+        "--lights", type=light_levels_arg, default="normal", help="comma-separated light levels rendered per scene"
     )
+    generate.add_argument("--candidates", type=count_arg, default=10, metavar="N", help="antipodal grasps per object")
     generate.add_argument(
-        "--candidates", type=cli._positive_int, default=10, metavar="N", help="antipodal grasps per object"
-    )
-    generate.add_argument(
-        "--negatives", type=cli._non_negative_int, default=5, metavar="N", help="hard negatives per object"
+        "--negatives", type=non_negative_int_arg, default=5, metavar="N", help="hard negatives per object"
     )
     generate.add_argument(
         "--test-fraction", type=float, default=0.2, metavar="F", help="share of objects and of scenes held out"
     )
     generate.add_argument(
-        "--seed", type=cli._non_negative_int, default=0, metavar="N", help="scene i is attempt (seed, i)"
+        "--seed", type=non_negative_int_arg, default=0, metavar="N", help="scene i is attempt (seed, i)"
     )
-    generate.add_argument("--workers", type=cli._worker_count, default=2, metavar="N", help="worker processes")
+    generate.add_argument("--workers", type=worker_count_arg, default=2, metavar="N", help="worker processes")
     generate.add_argument(
         "--out", required=True, help="the dataset folder (an existing one of the same settings resumes)"
     )
@@ -49,14 +57,14 @@ def add(sub: Any) -> None:
     generate.set_defaults(func=cmd_generate)
     agreement = actions.add_parser("agreement", description=AGREEMENT_HELP, help=AGREEMENT_HELP)
     agreement.add_argument("--data", required=True, help="the dataset folder")
-    agreement.add_argument("--grasps", type=cli._positive_int, default=500, metavar="N", help="grasps re-executed")
-    agreement.add_argument("--workers", type=cli._worker_count, default=2, metavar="N", help="worker processes")
-    agreement.add_argument("--seed", type=cli._non_negative_int, default=0, metavar="N", help="which grasps")
+    agreement.add_argument("--grasps", type=count_arg, default=500, metavar="N", help="grasps re-executed")
+    agreement.add_argument("--workers", type=worker_count_arg, default=2, metavar="N", help="worker processes")
+    agreement.add_argument("--seed", type=non_negative_int_arg, default=0, metavar="N", help="which grasps")
     agreement.add_argument("--out", help="write the result as JSON here")
     agreement.add_argument("--quiet", action="store_true", help="no progress bar")
     agreement.set_defaults(func=cmd_agreement, interrupted_hint=AGREEMENT_INTERRUPTED)
     for parser in (generate, agreement):
-        parser.formatter_class = cli._HelpFormatter
+        parser.formatter_class = HelpFormatter
         parser.allow_abbrev = False
         parser.add_argument(
             "--debug", action="store_true", default=argparse.SUPPRESS, help="show the full traceback (default: off)"
@@ -76,21 +84,27 @@ def open_data(path: str | Path, flag: str = "--data") -> Any:
         raise SpecError("command line", flag, str(path), f"is not a graspsim dataset: {exc}") from None
 
 
-def file_out(path: str | Path, flag: str) -> Path:
-    """A file to write at the end of the work, refused before it: under a file, or a folder itself."""
-    path = cli.check_out(Path(path), flag, folder=False)
-    if path.is_dir():
-        raise SpecError("command line", flag, str(path), "is a folder, and this writes a file")
-    return path
-
-
 def cmd_agreement(args: argparse.Namespace) -> int:
-    from graspsim.dataset.agreement import run_agreement
+    from graspsim.dataset.agreement import format_agreement, label_agreement
+    from graspsim.dataset.store import Dataset, write_json
 
     open_data(args.data)  # the dataset first: the default --out lies in it
     if args.out is not None:
-        file_out(args.out, "--out")
-    return run_agreement(args)
+        writable_file(args.out, "--out")
+    out = writable_out(Path(args.out) if args.out else Path(args.data) / "agreement.json", "--out", folder=False)
+    Dataset.open(args.data)  # a bad folder fails before any worker starts
+    with progress_bar(None, args.quiet, "grasp") as bar:
+
+        def progress(done: int, total: int) -> None:
+            bar.total = total
+            bar.update(done - bar.n)
+
+        result = label_agreement(args.data, args.grasps, args.workers, args.seed, progress)
+    write_json(out, result)
+    if not args.quiet:
+        print(format_agreement(result))
+        print(f"\nwrote {out}")
+    return 0
 
 
 def _open_output(out: Path, request: Any) -> None:
@@ -107,12 +121,10 @@ def _open_output(out: Path, request: Any) -> None:
 
 
 def cmd_generate(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
     from graspsim.dataset.generate import GenerateRequest, generate
 
-    config = cli._config(args)
-    out = cli.check_out(Path(args.out), "--out", folder=True)
+    config = config_from_flags(args)
+    out = writable_out(Path(args.out), "--out", folder=True)
     request = GenerateRequest(
         config,
         scenes=args.scenes,
@@ -124,7 +136,7 @@ def cmd_generate(args: argparse.Namespace) -> int:
         command=shlex.join(["graspsim", *sys.argv[1:]]),
     )
     _open_output(out, request)  # generate() opens it again, finding the same manifest
-    with tqdm(total=args.scenes, disable=args.quiet, unit="scene", dynamic_ncols=True, file=sys.stderr) as bar:
+    with progress_bar(args.scenes, args.quiet, "scene") as bar:
         bar.update(0)
 
         def on_scene(summary: dict[str, Any]) -> None:

@@ -5,21 +5,25 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from typing import Any
 
-from graspsim import cli
 from graspsim.atomic import write_text
+from graspsim.commands.common import EXIT_POLICY_FAILED, checked_policy, policy_failed_exit, progress_bar, writable_file
+from graspsim.commands.flags import add_policy_args, light_levels_arg, policy_ref
 from graspsim.errors import SpecError
 
+COMMANDS = (
+    ("evaluate", "a policy's Cornell rectangle accuracy on a dataset's held-out split, image- and object-wise"),
+)
 SPLIT_CHOICES = ("image", "object", "both")
 # what `graspsim` says on Ctrl-C (cli.main): evaluate resumes nothing, and writes only at the end
 INTERRUPTED_HINT = "nothing was written (the results are written once every image is scored)"
 
 
-def add(sub: Any) -> None:
-    parser = sub.add_parser("evaluate", description=dict(cli.COMMANDS)["evaluate"])
-    cli._add_policy_args(parser, None)
+def register(sub: Any) -> None:
+    """The `evaluate` subcommand."""
+    parser = sub.add_parser("evaluate", description=COMMANDS[0][1])
+    add_policy_args(parser, None)
     parser.add_argument("--data", required=True, metavar="DIR", help="a dataset folder (graspsim dataset generate)")
     parser.add_argument(
         "--split",
@@ -29,7 +33,7 @@ def add(sub: Any) -> None:
     )
     parser.add_argument(
         "--lights",
-        type=cli._light_levels,
+        type=light_levels_arg,
         default=None,
         help="comma-separated light levels to evaluate under (default: every level the dataset rendered)",
     )
@@ -40,7 +44,7 @@ def add(sub: Any) -> None:
         "--allow-errors",
         action="store_true",
         help="exit 0 even when more than half the predictions failed (raised or returned no valid grasp); "
-        f"else exit {cli.EXIT_POLICY_FAILED} after the table",
+        f"else exit {EXIT_POLICY_FAILED} after the table",
     )
     parser.set_defaults(func=cmd_evaluate, interrupted_hint=INTERRUPTED_HINT)
 
@@ -57,9 +61,7 @@ def _failed_sentence(cells: list[Any]) -> str | None:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
-    from graspsim.commands.dataset import file_out, open_data
+    from graspsim.commands.dataset import open_data
     from graspsim.config import AttemptConfig
     from graspsim.dataset.evaluate import evaluate_policy, format_table, result_json, total_predictions
 
@@ -67,12 +69,12 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     for level in args.lights or ():
         if level not in dataset.lights:
             raise SpecError("command line", "--lights", level, f"{args.data} has {', '.join(dataset.lights)}")
-    out = file_out(args.out, "--out") if args.out else None
+    out = writable_file(args.out, "--out") if args.out else None
     splits = ("image", "object") if args.split == "both" else (args.split,)
-    ref = cli._policy_ref(args)
-    policy = cli._checked_policy(ref, AttemptConfig.from_dict(dataset.manifest["config"]))
+    ref = policy_ref(args)
+    policy = checked_policy(ref, AttemptConfig.from_dict(dataset.manifest["config"]))
     total = total_predictions(dataset, splits, args.lights)
-    with tqdm(total=total, disable=args.quiet, unit="image", dynamic_ncols=True, file=sys.stderr) as bar:
+    with progress_bar(total, args.quiet, "image") as bar:
         cells = evaluate_policy(dataset, policy, splits, args.lights, progress=lambda _: bar.update(1))
     result = result_json(
         cells,
@@ -86,4 +88,4 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     print(text if args.json else format_table(cells))
     if out is not None and not args.json:
         print(f"\nwrote {out}")
-    return cli.policy_failed_exit(_failed_sentence(cells), args)
+    return policy_failed_exit(_failed_sentence(cells), args)

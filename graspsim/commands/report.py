@@ -21,15 +21,20 @@ from typing import Any
 
 import numpy as np
 
-from graspsim import cli
+from graspsim.commands.common import checked_policy, writable_out
+from graspsim.commands.flags import non_negative_int_arg
 from graspsim.errors import SpecError
 
+COMMANDS = (
+    ("report", "tables, plots and one self-contained HTML page (with failed attempts) of the runs below folders"),
+)
 DEFAULT_GALLERY = 12
 PLOT_FILES = ("success_by_light.png", "outcomes.png", "per_object.png")  # one per report section, in order
 
 
-def add(sub: Any) -> None:
-    parser = sub.add_parser("report", description=dict(cli.COMMANDS)["report"])
+def register(sub: Any) -> None:
+    """The `report` subcommand."""
+    parser = sub.add_parser("report", description=COMMANDS[0][1])
     parser.add_argument(
         "dirs",
         nargs="+",
@@ -44,7 +49,7 @@ def add(sub: Any) -> None:
     )
     parser.add_argument(
         "--gallery",
-        type=cli._non_negative_int,
+        type=non_negative_int_arg,
         default=DEFAULT_GALLERY,
         metavar="N",
         help="failed attempts re-run and drawn in report.html, spread over categories and runs (0: no gallery)",
@@ -55,9 +60,9 @@ def add(sub: Any) -> None:
 
 def _out_dir(args: argparse.Namespace) -> Path:
     if args.out:
-        return cli.check_out(Path(args.out), "--out", folder=True)
+        return writable_out(Path(args.out), "--out", folder=True)
     base = Path(args.dirs[0]) / "report" if len(args.dirs) == 1 else Path("report")
-    return cli.check_out(base, "--out", folder=True)
+    return writable_out(base, "--out", folder=True)
 
 
 def choose_failures(runs: list[Any], limit: int) -> list[tuple[Any, dict[str, Any]]]:
@@ -114,7 +119,7 @@ class _Rerunner:
         config_key = json.dumps(run.identity["config"], sort_keys=True)
         policy_key = json.dumps([run.identity["policy"], run.identity["config"]], sort_keys=True)
         if policy_key not in self.policies:  # first: a policy that no longer loads fails before any scene is built
-            self.policies[policy_key] = cli._checked_policy(request.policy, request.config)
+            self.policies[policy_key] = checked_policy(request.policy, request.config)
         if config_key not in self.rigs:
             self.rigs[config_key] = Rig(request.config)
         return request, self.rigs[config_key], self.policies[policy_key]

@@ -9,11 +9,31 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from graspsim import cli
+from graspsim.commands.common import (
+    EXIT_POLICY_FAILED,
+    default_text,
+    policy_failed_exit,
+    progress_bar,
+    protocol_attempts,
+    used_workers,
+    writable_out,
+)
+from graspsim.commands.flags import (
+    COMMAND_FLAGS,
+    CONFIG_FLAGS,
+    POLICY_ARG_HELP,
+    POLICY_HELP,
+    attempt_count_arg,
+    config_from_flags,
+    light_levels_arg,
+    non_negative_int_arg,
+    worker_count_arg,
+)
 from graspsim.config import AttemptConfig
 from graspsim.errors import SpecError
 from graspsim.policy import PolicyRef, check_policy_text, parse_policy_args
 
+COMMANDS = (("sweep", "policies x light levels x interference sets on the same scenes: a run per cell, one summary"),)
 DEFAULT_ATTEMPTS = 200
 ALL_LIGHTS = ("normal", "A", "B", "C", "D")
 DESCRIPTION = """\
@@ -43,7 +63,7 @@ class _Unset:
         self.value = value
 
     def __str__(self) -> str:
-        return cli._default_text(self.value)
+        return default_text(self.value)
 
 
 def _plain(value: Any) -> Any:
@@ -58,7 +78,7 @@ def _given(value: Any) -> bool:
 def _add_config_flags(parser: argparse.ArgumentParser) -> None:
     """`graspsim run`'s config flags but --light (the sweep's levels are --lights), defaults marked unset."""
     group = parser.add_argument_group("attempt config (the defaults are the config dataclasses' own)")
-    for row in cli.COMMAND_FLAGS["run"]:
+    for row in COMMAND_FLAGS["run"]:
         if "light" in row.fields:
             continue
         row.add_to(group)  # type: ignore[arg-type]  (an argument group adds arguments as a parser does)
@@ -67,8 +87,9 @@ def _add_config_flags(parser: argparse.ArgumentParser) -> None:
             action.default = _Unset(action.default)
 
 
-def add(sub: Any) -> None:
-    parser = sub.add_parser("sweep", description=dict(cli.COMMANDS)["sweep"] + "\n\n" + DESCRIPTION)
+def register(sub: Any) -> None:
+    """The `sweep` subcommand."""
+    parser = sub.add_parser("sweep", description=COMMANDS[0][1] + "\n\n" + DESCRIPTION)
     _add_grid_flags(parser)
     _add_config_flags(parser)
     _add_run_flags(parser)
@@ -88,18 +109,18 @@ def _add_grid_flags(parser: argparse.ArgumentParser) -> None:
         "--policy",
         required=True,
         metavar="P1,P2,...",
-        help=f"comma-separated policies, one table row each; {cli.POLICY_HELP}",
+        help=f"comma-separated policies, one table row each; {POLICY_HELP}",
     )
     parser.add_argument(
         "--policy-arg",
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help=f"{cli.POLICY_ARG_HELP}; given to every policy of the sweep, and part of each cell's folder name",
+        help=f"{POLICY_ARG_HELP}; given to every policy of the sweep, and part of each cell's folder name",
     )
     parser.add_argument(
         "--lights",
-        type=cli._light_levels,
+        type=light_levels_arg,
         default=None,
         help="comma-separated light levels, one column each (default: the protocol's lights, else its scene.light; "
         "without --protocol normal,A,B,C,D)",
@@ -118,21 +139,21 @@ def _add_run_flags(parser: argparse.ArgumentParser) -> None:
     """How every cell runs: attempts, seed, workers, where, and how it reports."""
     parser.add_argument(
         "--attempts",
-        type=cli._attempt_count,
+        type=attempt_count_arg,
         default=None,
         metavar="N",
         help=f"attempts per cell, may grow on resume (default: the protocol's, else {DEFAULT_ATTEMPTS})",
     )
     parser.add_argument(
         "--seed",
-        type=cli._non_negative_int,
+        type=non_negative_int_arg,
         default=None,
         metavar="N",
         help="every cell's seed: attempt i draws from (seed, i) (default: the protocol's, else 0)",
     )
     parser.add_argument(
         "--workers",
-        type=cli._worker_count,
+        type=worker_count_arg,
         default=1,
         metavar="N",
         help="processes running attempts, kept for every cell",
@@ -145,7 +166,7 @@ def _add_run_flags(parser: argparse.ArgumentParser) -> None:
         "--allow-errors",
         action="store_true",
         help="exit 0 even when, in a cell, more than half the attempts end in policy_error or invalid_prediction "
-        f"(else: the cells and their most frequent messages, exit {cli.EXIT_POLICY_FAILED})",
+        f"(else: the cells and their most frequent messages, exit {EXIT_POLICY_FAILED})",
     )
 
 
@@ -161,7 +182,7 @@ def _policies(text: str, policy_args: list[str]) -> tuple[PolicyRef, ...]:
 
 # a protocol field a sweep flag overrides -> the flag, so a refused override names what the user typed
 _FLAG_OF_FIELD: dict[str, str] = {
-    **{f"{row.section}.{name}": row.flag for row in cli.CONFIG_FLAGS for name in row.fields},
+    **{f"{row.section}.{name}": row.flag for row in CONFIG_FLAGS for name in row.fields},
     "seed": "--seed",
     "lights": "--lights",
 }
@@ -171,7 +192,7 @@ def _typed_overrides(args: argparse.Namespace) -> dict[str, Any]:
     """The protocol fields the typed flags set ("SECTION.FIELD", seed, lights): a flag left at its default
     leaves the file's field alone."""
     overrides: dict[str, Any] = {}
-    for row in cli.CONFIG_FLAGS:
+    for row in CONFIG_FLAGS:
         if hasattr(args, row.dest) and _given(getattr(args, row.dest)):
             values = row.values(getattr(args, row.dest))
             overrides.update({f"{row.section}.{name}": value for name, value in values.items()})
@@ -202,7 +223,7 @@ def _protocol(args: argparse.Namespace) -> Any:
 
 def _config(args: argparse.Namespace) -> AttemptConfig:
     """The config the flags alone describe, checked (the object set included) before anything is written."""
-    return cli._config(argparse.Namespace(**{key: _plain(value) for key, value in vars(args).items()}))
+    return config_from_flags(argparse.Namespace(**{key: _plain(value) for key, value in vars(args).items()}))
 
 
 def _perturbation_sets(args: argparse.Namespace, protocol: Any) -> tuple[tuple[tuple[str, float], ...], ...]:
@@ -241,7 +262,7 @@ def sweep_request(args: argparse.Namespace) -> Any:
         policies,
         tuple(protocol.lights),
         sets,
-        args.attempts or cli.protocol_attempts(protocol),
+        args.attempts or protocol_attempts(protocol),
         protocol.seed,
         protocol=identity,
     )
@@ -250,16 +271,12 @@ def sweep_request(args: argparse.Namespace) -> Any:
 def _progress(args: argparse.Namespace, out: Path, total: int) -> tuple[Any, Any, list[Any]]:
     """on_start (prints the sweep directory, always, then opens the bar) and on_record (moves it, and names the
     cell and its success so far)."""
-    from tqdm import tqdm
-
     bars: list[Any] = []
     tally: dict[str, list[int]] = {}
 
     def on_start(cells: list[Any]) -> None:
         print(f"sweep directory {out} ({len(cells)} cells)", file=sys.stderr, flush=True)
-        bars.append(
-            tqdm(total=total, disable=args.quiet, unit="attempt", dynamic_ncols=True, file=sys.stderr, mininterval=0.5)
-        )
+        bars.append(progress_bar(total, args.quiet, "attempt", mininterval=0.5))
 
     def on_record(cell: Any, rec: dict[str, Any]) -> None:
         done = tally.setdefault(cell.folder, [0, 0])
@@ -291,11 +308,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from graspsim.studies.sweep import SWEEP_SUMMARY_FILE, format_sweep_table, run_sweep
 
     request = sweep_request(args)
-    out = cli.check_out(Path(args.out), "--out", folder=True)
+    out = writable_out(Path(args.out), "--out", folder=True)
     total = len(request.cells()) * request.attempts
     on_start, on_record, bars = _progress(args, out, total)
     try:
-        workers = cli.used_workers(args.workers, request.attempts)
+        workers = used_workers(args.workers, request.attempts)
         summary = run_sweep(request, out, workers=workers, on_record=on_record, on_start=on_start)
     finally:
         for bar in bars:
@@ -303,4 +320,4 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if not args.quiet:
         print(format_sweep_table(summary))
         print(f"\nwrote {out / SWEEP_SUMMARY_FILE} and one run directory per cell")
-    return cli.policy_failed_exit(_failed_sentence(summary), args)
+    return policy_failed_exit(_failed_sentence(summary), args)

@@ -10,56 +10,46 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from graspsim import validate
+from graspsim.commands.common import writable_file, writable_out
+from graspsim.commands.flags import (
+    count_arg,
+    finite_float,
+    flag_type,
+    light_levels_arg,
+    non_negative_float_arg,
+    non_negative_int_arg,
+    positive_float_arg,
+    probability_arg,
+)
 from graspsim.errors import SpecError
 
-ABOUT = "train a built-in network on a dataset; checkpoints, resumable, a loss log and curve"
+COMMANDS = (("train", "train a built-in network on a dataset; checkpoints, resumable, a loss log and curve"),)
 # what `graspsim` says on Ctrl-C (cli.main): the trainer saves after the current step, and only --resume goes on
 INTERRUPTED_HINT = "add --resume to the same command to go on from its last save (RUN_DIR/last.pt)"
 
 
-def _number(text: str, least: float, above: bool) -> float:
-    """A finite number from `least` on (past it, where `above`): no nan or inf reaches a random draw."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
-    if value < least or (above and value == least):
-        raise argparse.ArgumentTypeError(f"must be {'above' if above else 'at least'} {least:g}, got {text}")
-    return value
-
-
-def _positive_float(text: str) -> float:
-    return _number(text, 0.0, above=True)
-
-
-def _non_negative_float(text: str) -> float:
-    return _number(text, 0.0, above=False)
-
-
-def _focus_fraction(text: str) -> float:
-    value = _probability(text)
+def focus_fraction_arg(text: str) -> float:
+    """--focus: a share of the input side, at least a tenth."""
+    value = probability_arg(text)
     if value < 0.1:
         raise argparse.ArgumentTypeError(f"{text!r}: a window under a tenth of the input holds no object")
     return value
 
 
-def _probability(text: str) -> float:
-    value = _non_negative_float(text)
-    if value > 1:
-        raise argparse.ArgumentTypeError(f"a probability lies in [0, 1], got {text}")
-    return value
+# --rotation-deg: 0 to 180 degrees
+rotation_deg_arg = flag_type(
+    finite_float,
+    lambda value: (
+        validate.at_least(0.0)(value) or (None if value <= 180 else "at most 180 (180 is the full circle already)")
+    ),
+    "a number",
+    echo_text=True,
+)
 
 
-def _rotation_deg(text: str) -> float:
-    value = _non_negative_float(text)
-    if value > 180:
-        raise argparse.ArgumentTypeError(f"at most 180 (180 is the full circle already), got {text}")
-    return value
-
-
-def _zoom_range(text: str) -> tuple[float, float]:
+def zoom_range_arg(text: str) -> tuple[float, float]:
+    """--zoom LOW-HIGH, finite, 0 < LOW <= HIGH."""
     low, _, high = text.partition("-")
     try:
         values = (float(low), float(high or low))
@@ -71,14 +61,12 @@ def _zoom_range(text: str) -> tuple[float, float]:
 
 
 def _add_data_args(p: argparse.ArgumentParser) -> None:
-    from graspsim.cli import _light_levels, _non_negative_int, _positive_int
-
     p.add_argument("--policy", required=True, metavar="NAME", help="a registered network (graspsim policies)")
     p.add_argument("--data", required=True, metavar="DIR", help="a dataset of `graspsim dataset generate`")
-    p.add_argument("--epochs", required=True, type=_positive_int, metavar="E", help="passes over the training scenes")
+    p.add_argument("--epochs", required=True, type=count_arg, metavar="E", help="passes over the training scenes")
     p.add_argument(
         "--lights",
-        type=_light_levels,
+        type=light_levels_arg,
         default="normal",
         metavar="L1,L2",
         help="stored light levels to train on: each epoch draws one per scene, uniformly",
@@ -89,12 +77,12 @@ def _add_data_args(p: argparse.ArgumentParser) -> None:
         default="image",
         help="which split's train part to use (both: scenes in both train parts, so neither test part is seen)",
     )
-    p.add_argument("--limit-scenes", type=_positive_int, default=None, metavar="N", help="the first N training scenes")
+    p.add_argument("--limit-scenes", type=count_arg, default=None, metavar="N", help="the first N training scenes")
     p.add_argument(
-        "--val-scenes", type=_non_negative_int, default=16, metavar="N", help="test scenes for the validation loss"
+        "--val-scenes", type=non_negative_int_arg, default=16, metavar="N", help="test scenes for the validation loss"
     )
-    p.add_argument("--seed", type=_non_negative_int, default=0, help="weights, scene order and augmentation")
-    p.add_argument("--batch-size", type=_positive_int, default=None, metavar="B", help="default: the recipe's")
+    p.add_argument("--seed", type=non_negative_int_arg, default=0, help="weights, scene order and augmentation")
+    p.add_argument("--batch-size", type=count_arg, default=None, metavar="B", help="default: the recipe's")
 
 
 def _add_augmentation_args(p: argparse.ArgumentParser) -> None:
@@ -109,26 +97,26 @@ def _add_augmentation_args(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--perturb-probability",
-        type=_probability,
+        type=probability_arg,
         default=0.5,
         metavar="P",
         help="each interference applies to a training sample with this probability",
     )
     p.add_argument(
         "--rotation-deg",
-        type=_rotation_deg,
+        type=rotation_deg_arg,
         default=180.0,
         metavar="DEG",
         help="rotation about the crop centre, uniform in [-DEG, DEG] (180: the full circle)",
     )
-    p.add_argument("--zoom", type=_zoom_range, default="0.9-1.1", metavar="LOW-HIGH", help="zoom, uniform")
+    p.add_argument("--zoom", type=zoom_range_arg, default="0.9-1.1", metavar="LOW-HIGH", help="zoom, uniform")
     p.add_argument(
-        "--shift-px", type=_non_negative_float, default=8.0, metavar="PX", help="shift, uniform in [-PX, PX] px"
+        "--shift-px", type=non_negative_float_arg, default=8.0, metavar="PX", help="shift, uniform in [-PX, PX] px"
     )
     p.add_argument("--no-augment", action="store_true", help="no rotation, zoom, shift or interference")
     p.add_argument(
         "--focus",
-        type=_focus_fraction,
+        type=focus_fraction_arg,
         default=0.5,
         metavar="F",
         help="train on windows of this share of the input side around the object (1: the whole crop; validation"
@@ -136,30 +124,28 @@ def _add_augmentation_args(p: argparse.ArgumentParser) -> None:
     )
 
 
-def add(sub: Any) -> None:
+def register(sub: Any) -> None:
     """The `train` subcommand."""
-    from graspsim.cli import _positive_int
-
-    p = sub.add_parser("train", description=ABOUT)
+    p = sub.add_parser("train", description=COMMANDS[0][1])
     _add_data_args(p)
     _add_augmentation_args(p)
     p.add_argument("--out", default=None, metavar="RUN_DIR", help="run folder; default: runs/train/POLICY")
     p.add_argument("--resume", action="store_true", help="go on from RUN_DIR/last.pt (same policy and dataset)")
-    p.add_argument("--save-every-s", type=_positive_float, default=180.0, metavar="S", help="seconds between saves")
+    p.add_argument("--save-every-s", type=positive_float_arg, default=180.0, metavar="S", help="seconds between saves")
     p.add_argument(
         "--checkpoint",
         default=None,
         metavar="PATH",
         help="also write the shippable checkpoint here (graspsim/assets/weights/)",
     )
-    p.add_argument("--threads", type=_positive_int, default=None, metavar="T", help="torch threads; default: all cores")
+    p.add_argument("--threads", type=count_arg, default=None, metavar="T", help="torch threads; default: all cores")
     p.add_argument("--device", default="cpu", help="torch device: cpu, or cuda where there is one")
     p.add_argument(
         "--half", action="store_true", help="ship float16 weights (default: only where float32 would pass 10 MB)"
     )
-    p.add_argument("--cache-gb", type=_positive_float, default=4.0, metavar="GB", help="memory for decoded scenes")
+    p.add_argument("--cache-gb", type=positive_float_arg, default=4.0, metavar="GB", help="memory for decoded scenes")
     p.add_argument(
-        "--max-steps", type=_positive_int, default=None, metavar="N", help="stop (saved, resumable) after N steps"
+        "--max-steps", type=count_arg, default=None, metavar="N", help="stop (saved, resumable) after N steps"
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_train, interrupted_hint=INTERRUPTED_HINT)
@@ -236,12 +222,9 @@ def _check_device(text: str) -> None:
         raise SpecError("command line", "--device", text, "graspsim trains on cpu, cuda or mps")
 
 
-def _check_out(settings: Any) -> None:
+def _check_run_folder(settings: Any) -> None:
     """A run folder that can be written; --resume only where a save is (the recipe's stages have their own)."""
-    from graspsim import cli
-    from graspsim.commands.dataset import file_out
-
-    out = cli.check_out(Path(settings.out), "--out", folder=True)
+    out = writable_out(Path(settings.out), "--out", folder=True)
     saves = [out / "last.pt", *sorted(out.glob("stage*/last.pt"))]
     if settings.resume and not any(save.is_file() for save in saves):
         raise SpecError("command line", "--resume", str(out / "last.pt"), "does not exist: there is nothing to resume")
@@ -250,7 +233,7 @@ def _check_out(settings: Any) -> None:
             "command line", "--out", str(out), "holds a run (last.pt): add --resume or choose another --out"
         )
     if settings.checkpoint is not None:
-        file_out(settings.checkpoint, "--checkpoint")
+        writable_file(settings.checkpoint, "--checkpoint")
 
 
 def check_settings(settings: Any) -> None:
@@ -265,7 +248,7 @@ def check_settings(settings: Any) -> None:
     if not dataset.split(settings.split, "train"):
         raise SpecError("command line", "--split", settings.split, f"{settings.data} has no training scene in it")
     _check_device(settings.device)
-    _check_out(settings)
+    _check_run_folder(settings)
 
 
 def cmd_train(args: argparse.Namespace) -> int:
@@ -296,7 +279,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 def main(argv: Sequence[str]) -> int:
     """`graspsim train ARGV` without the rest of the CLI (tests); the command recorded is ARGV's."""
     parser = argparse.ArgumentParser(prog="graspsim")
-    add(parser.add_subparsers(dest="command", required=True))
+    register(parser.add_subparsers(dest="command", required=True))
     args = parser.parse_args(["train", *argv])
     args.command_line = shlex.join(["graspsim", "train", *argv])
     return cmd_train(args)

@@ -14,8 +14,6 @@ with about the same precision.
 
 from __future__ import annotations
 
-import argparse
-import sys
 import time
 from collections import Counter, defaultdict
 from collections.abc import Callable, Iterator, Sequence
@@ -26,7 +24,7 @@ import numpy as np
 
 from graspsim.config import AttemptConfig
 from graspsim.control.trace import PhaseTimer
-from graspsim.dataset.store import Dataset, write_json
+from graspsim.dataset.store import Dataset
 from graspsim.grasp import GraspPose
 from graspsim.report.summary import wilson_interval
 from graspsim.scoring import judge
@@ -291,50 +289,11 @@ def format_agreement(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def add_agreement_args(parser: argparse.ArgumentParser) -> None:
-    """The flags of `graspsim dataset agreement` (the caller sets func=run_agreement)."""
-    from graspsim import cli
-
-    parser.add_argument("--data", required=True, metavar="DIR", help="a dataset folder (graspsim dataset generate)")
-    parser.add_argument(
-        "--grasps", type=cli._positive_int, default=500, metavar="N", help="labelled grasps re-executed, half positive"
-    )
-    parser.add_argument("--workers", type=cli._positive_int, default=2, metavar="N", help="worker processes")
-    parser.add_argument(
-        "--seed", type=cli._non_negative_int, default=0, metavar="N", help="which grasps are drawn (not the scenes)"
-    )
-    parser.add_argument("--out", default=None, metavar="FILE.json", help="the result (default: DIR/agreement.json)")
-    parser.add_argument("--quiet", action="store_true", help="no progress bar and no table")
-
-
-def run_agreement(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
-    from graspsim import cli
-
-    out = cli.check_out(Path(args.out) if args.out else Path(args.data) / "agreement.json", "--out", folder=False)
-    Dataset.open(args.data)  # a bad folder fails before any worker starts
-    with tqdm(total=None, disable=args.quiet, unit="grasp", dynamic_ncols=True, file=sys.stderr) as bar:
-
-        def progress(done: int, total: int) -> None:
-            bar.total = total
-            bar.update(done - bar.n)
-
-        result = label_agreement(args.data, args.grasps, args.workers, args.seed, progress)
-    write_json(out, result)
-    if not args.quiet:
-        print(format_agreement(result))
-        print(f"\nwrote {out}")
-    return 0
-
-
 __all__ = [
     "ArmJudge",
-    "add_agreement_args",
     "choose_grasps",
     "format_agreement",
     "label_agreement",
     "label_pose",
-    "run_agreement",
     "summarise",
 ]
