@@ -6,15 +6,15 @@ laid out again, predicts its own labelled rectangle."""
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 from pathlib import Path
 
 import pytest
 
+from graspsim.cli import main
 from graspsim.config import AttemptConfig
-from graspsim.dataset.agreement import add_agreement_args, choose_grasps, label_agreement, run_agreement, summarise
+from graspsim.dataset.agreement import choose_grasps, label_agreement, summarise
 from graspsim.dataset.evaluate import evaluate_policy
 from graspsim.dataset.floating import FloatingGripperRig
 from graspsim.dataset.store import FORMAT, Dataset, write_json, write_scene
@@ -178,11 +178,9 @@ def test_the_choice_is_balanced_and_deterministic(real_dataset: Path) -> None:
 
 
 def test_the_command_writes_the_json(real_dataset: Path, tmp_path: Path, capsys) -> None:
-    parser = argparse.ArgumentParser()
-    add_agreement_args(parser)
     out = tmp_path / "agreement.json"
-    args = parser.parse_args(["--data", str(real_dataset), "--grasps", "2", "--workers", "1", "--out", str(out)])
-    assert run_agreement(args) == 0
+    argv = ["dataset", "agreement", "--data", str(real_dataset), "--grasps", "2", "--workers", "1", "--out", str(out)]
+    assert main(argv) == 0
     assert "agreement on positives" in capsys.readouterr().out
     written = json.loads(out.read_text())
     assert written["chosen"] == {"grasps": 2, "positives": 1} and len(written["rows"]) == 2

@@ -20,8 +20,11 @@ from typing import Any
 import pytest
 
 from graspsim import cli as cli_module
+from graspsim.commands.common import max_workers, used_workers
+from graspsim.commands.run import run_request
 from graspsim.config import MAX_ATTEMPTS, AttemptConfig, ExecutionConfig, SceneConfig, ScoringConfig, SensorConfig
 from graspsim.errors import SpecError, escape_controls, shown_path, shown_value
+from graspsim.policy import PolicyRef
 from graspsim.protocol.request import MAX_DESCRIPTION_CHARS, RunRequest, check_protocol_text
 
 PROTOCOL = """
@@ -86,7 +89,7 @@ def test_absurd_attempts_in_a_protocol_file_are_refused_naming_the_file(cli, wor
 
 def test_a_request_from_python_is_bounded_too():
     with pytest.raises(SpecError, match="at most 1,000,000"):
-        RunRequest(AttemptConfig(), cli_module.PolicyRef("oracle"), MAX_ATTEMPTS + 1, 0)
+        RunRequest(AttemptConfig(), PolicyRef("oracle"), MAX_ATTEMPTS + 1, 0)
 
 
 @pytest.mark.slow
@@ -108,7 +111,7 @@ def test_the_directory_stays_usable_after_an_absurd_count(cli, tmp_path):
 def test_workers_beyond_the_machine_are_refused_saying_why(cli, work, tmp_path):
     out = tmp_path / "run"
     ran = cli("run", "--policy", "oracle", "--attempts", "4", "--workers", "500", "--out", str(out))
-    _refused(ran, "--workers", "500", f"at most {cli_module.max_workers()}", "per CPU core")
+    _refused(ran, "--workers", "500", f"at most {max_workers()}", "per CPU core")
     assert not out.exists() and work.nothing
 
 
@@ -132,7 +135,7 @@ def test_no_more_workers_than_attempts(cli, tmp_path, monkeypatch):
     monkeypatch.setattr(runner, "run_protocol", capture)
     cli("run", "--policy", "oracle", "--attempts", "2", "--workers", "3", "--out", str(tmp_path / "run"), "--quiet")
     assert given == [2]
-    assert cli_module.used_workers(8, 100) == 8 and cli_module.used_workers(8, 1) == 1
+    assert used_workers(8, 100) == 8 and used_workers(8, 1) == 1
 
 
 # ---- finding 6: the load check under the per-attempt limit ---------------------------------------------------------
@@ -182,7 +185,7 @@ def test_policy_timeout_is_a_config_flag(tmp_path):
 
     parser = cli_module.build_parser()
     args = cli_module.parse_args(parser, ["run", "--policy", "oracle", "--policy-timeout", "5"])
-    assert cli_module.run_request(args).config.execution.policy_timeout_s == 5.0
+    assert run_request(args).config.execution.policy_timeout_s == 5.0
     args = parser.parse_args(["sweep", "--policy", "oracle", "--out", "x", "--policy-timeout", "5"])
     assert sweep_command.sweep_request(args).config.execution.policy_timeout_s == 5.0
     args = parser.parse_args(["check", "--protocol", "ci-gate", "--policy", "oracle", "--baseline", "b.json"])

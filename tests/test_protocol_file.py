@@ -10,7 +10,8 @@ from types import SimpleNamespace
 
 import pytest
 
-from graspsim.cli import build_parser, main, parse_args, run_request
+from graspsim.cli import build_parser, main, parse_args
+from graspsim.commands.run import run_request
 from graspsim.config import AttemptConfig, ExecutionConfig, SceneConfig, ScoringConfig, SensorConfig, validate_scene
 from graspsim.errors import SpecError
 from graspsim.paths import OBJECT_SETS_DIR, PROTOCOLS_DIR

@@ -11,7 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from graspsim.cli import default_out, main
+from graspsim.cli import main
+from graspsim.commands.run import default_out
 from graspsim.config import AttemptConfig, ExecutionConfig, SceneConfig, SensorConfig
 from graspsim.errors import SpecError
 from graspsim.policy import PolicyRef

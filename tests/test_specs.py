@@ -13,7 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from graspsim.cli import CONFIG_FLAGS, FLAG_OF, _config, build_parser
+from graspsim.cli import build_parser
+from graspsim.commands.flags import CONFIG_FLAGS, FLAG_OF, config_from_flags
 from graspsim.config import (
     AttemptConfig,
     ExecutionConfig,
@@ -164,13 +165,13 @@ def test_a_class_target_is_checked_against_the_object_set():
 def test_the_flags_come_from_the_config_fields():
     """No default typed twice: the flags' defaults give exactly the config's defaults."""
     args = build_parser().parse_args(["run", "--policy", "oracle"])
-    assert _config(args) == AttemptConfig()
+    assert config_from_flags(args) == AttemptConfig()
     for row in CONFIG_FLAGS:
         for name in row.fields:
             assert FLAG_OF[(row.config_class.__name__, name)] == row.flag
             field_default(row.config_class, name)  # every row names a real field
     args = build_parser().parse_args(["run", "--policy", "oracle", "--grip-force", "30", "--no-sensor-model"])
-    config = _config(args)
+    config = config_from_flags(args)
     assert config.execution.grip_force_n == 30.0 and config.sensor.sensor_model is False
     args = build_parser().parse_args(["run", "--policy", "x", "--layout", "clutter", "--clutter-count", "4-7"])
-    assert (_config(args).scene.clutter_count, _config(args).scene.clutter_max) == (4, 7)
+    assert (config_from_flags(args).scene.clutter_count, config_from_flags(args).scene.clutter_max) == (4, 7)
