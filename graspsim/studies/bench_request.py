@@ -1,0 +1,44 @@
+"""What `graspsim bench` measures (BenchRequest) and its sections, apart so that every section's module reads it."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from graspsim.config import AttemptConfig
+from graspsim.errors import SpecError
+from graspsim.policy import PolicyRef
+
+SECTIONS = ("phases", "floor", "render", "workers", "machine")
+Log = Callable[[str], None]
+
+
+@dataclass(frozen=True)
+class BenchRequest:
+    """What to measure: the attempts' config and policy, how many attempts (the phases, the floor and a worker's
+    memory), how many in each run of the throughput (more: a spawned worker's second of start-up must not be
+    most of the run), which sections."""
+
+    config: AttemptConfig
+    policy: PolicyRef
+    attempts: int = 20
+    seed: int = 0
+    workers_max: int = 2
+    render_repeats: int = 10
+    skip: frozenset[str] = frozenset()
+    workers_attempts: int = 100
+
+    def wants(self, section: str) -> bool:
+        return section not in self.skip
+
+
+def parse_skip(text: str | None) -> frozenset[str]:
+    """`render,workers` -> the sections to leave out; an unknown name is refused with the known ones."""
+    names = frozenset(part.strip() for part in (text or "").split(",") if part.strip())
+    unknown = sorted(names - set(SECTIONS))
+    if unknown:
+        raise SpecError("command line", "--skip", text, f"unknown section {unknown[0]!r}; known: {', '.join(SECTIONS)}")
+    return names
+
+
+__all__ = ["BenchRequest", "Log", "SECTIONS", "parse_skip"]
