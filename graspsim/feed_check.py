@@ -23,9 +23,9 @@ from typing import Any
 import numpy as np
 
 from graspsim.config import AttemptConfig
-from graspsim.sensors.camera import get_camera
+from graspsim.sensors.camera import CameraSpec, get_camera
 from graspsim.sensors.observation import Light, Observation
-from graspsim.world import DESK_TOP_Z, work_area_px
+from graspsim.world import DESK_TOP_Z, FIXED_CAMERA_POS, WRIST_OBSERVATION_CAMERA_POS, work_area_px
 
 # (x, y, long-axis yaw in degrees, width m): closing directions at +-30 and +-60 degrees in the image (so a
 # mirrored angle shows, and a turned one), two widths (so a scale error shows as a ratio), placed over the
@@ -83,6 +83,21 @@ class ProbeGrasp:
     width_ratio: float  # predicted opening / the bar's width
 
 
+# a camera looking straight down (OpenCV axes: x right, y down, z forward): image x = world x, image y =
+# -world y, as the fixed mount (and the wrist camera in its observation pose) looks
+LOOKING_DOWN = np.diag([1.0, -1.0, -1.0])
+
+
+def camera_pose(config: AttemptConfig, spec: CameraSpec) -> np.ndarray:
+    """T_world_cam of the protocol's camera where it captures: above the work area, looking straight down (the
+    probe bars here and policy_check's probe box are both seen from it)."""
+    mount = config.sensor.mount or spec.mount
+    T = np.eye(4)
+    T[:3, :3] = LOOKING_DOWN
+    T[:3, 3] = FIXED_CAMERA_POS if mount == "fixed" else WRIST_OBSERVATION_CAMERA_POS
+    return T
+
+
 def _wrap_deg(angle: float) -> float:
     wrapped = (angle + 90.0) % 180.0 - 90.0
     return 90.0 if wrapped == -90.0 else wrapped
@@ -90,8 +105,6 @@ def _wrap_deg(angle: float) -> float:
 
 def bar_probes(config: AttemptConfig, needs: frozenset[str] = frozenset({"rgb", "depth"})) -> list[ProbeBar]:
     """The probe scenes of PROBE_BARS through the protocol's camera."""
-    from graspsim.policy_check import camera_pose
-
     spec = get_camera(config.sensor.camera)
     T = camera_pose(config, spec)
     K = spec.K

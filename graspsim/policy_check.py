@@ -25,12 +25,13 @@ import numpy as np
 
 from graspsim.config import AttemptConfig
 from graspsim.errors import PolicyError
+from graspsim.feed_check import Verdict, camera_pose, judge
 from graspsim.grasp import GraspPrediction, describe_return
 from graspsim.policy import KIND_OF_CHANNELS, policy_inputs, policy_needs
 from graspsim.scene.target_rule import target_class
 from graspsim.sensors.camera import CameraSpec, get_camera
 from graspsim.sensors.observation import Light, Observation, carries_rgb
-from graspsim.world import DESK_TOP_Z, FIXED_CAMERA_POS, WRIST_OBSERVATION_CAMERA_POS, work_area_px
+from graspsim.world import DESK_TOP_Z, work_area_px
 
 PREDICT_CONTRACT = "predict(obs) must return a GraspPrediction or a list of them, best first (DESIGN.md section 3)"
 MAP_CONTRACT = "forward(x) must return (q, cos2θ, sin2θ, width), each [B, 1, S, S] (DESIGN.md section 3)"
@@ -43,20 +44,6 @@ PROBE_BOX_YAW = 0.4  # radians: not axis-aligned, so an angle bug shows
 PROBE_DESK_RGB = (212, 198, 150)  # a light wooden desk, as bright as the rendered one
 PROBE_BOX_RGB = (196, 62, 48)
 PROBE_OBJECT_ID = "probe_box"
-# a camera looking straight down (OpenCV axes: x right, y down, z forward): image x = world x, image y =
-# -world y, as the fixed mount (and the wrist camera in its observation pose) looks
-LOOKING_DOWN = np.diag([1.0, -1.0, -1.0])
-
-
-def camera_pose(config: AttemptConfig, spec: CameraSpec) -> np.ndarray:
-    """T_world_cam of the protocol's camera where it captures: above the work area, looking straight down."""
-    mount = config.sensor.mount or spec.mount
-    T = np.eye(4)
-    T[:3, :3] = LOOKING_DOWN
-    T[:3, 3] = FIXED_CAMERA_POS if mount == "fixed" else WRIST_OBSERVATION_CAMERA_POS
-    return T
-
-
 def probe_box_footprint() -> np.ndarray:
     """The probe box's four corners in world xy (4 x 2), counter-clockwise."""
     (cx, cy), (length, width, _) = PROBE_BOX_CENTRE_XY, PROBE_BOX_SIZE_M
@@ -279,8 +266,6 @@ def probe_verdict(policy: Any, config: AttemptConfig, spec: str) -> Any:
     """graspsim.feed_check.judge, once per process for the same weights, feed and camera: a run, its resume and
     a sweep's cells load the same network again, and its verdict is a pure function of these."""
     import hashlib
-
-    from graspsim.feed_check import Verdict, judge
 
     digest = hashlib.sha1()
     for tensor in policy.module.state_dict().values():

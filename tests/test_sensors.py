@@ -10,8 +10,8 @@ import pytest
 from graspsim.cli import main
 from graspsim.config import AttemptConfig, SensorConfig
 from graspsim.errors import SpecError
+from graspsim.feed_check import camera_pose
 from graspsim.policy import PolicyRef, load_policy
-from graspsim.policy_check import camera_pose
 from graspsim.protocol.attempt import run_attempt
 from graspsim.protocol.rig import Rig
 from graspsim.sensors.camera import CAMERAS, MOUNTS, desk_metres_per_pixel, desk_scale_text
