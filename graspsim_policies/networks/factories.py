@@ -27,6 +27,12 @@ if TYPE_CHECKING:
     from graspsim_policies.architectures import Architecture
 
 
+def runs_segmenter(arch: Architecture, oracle_mask: bool) -> bool:
+    """Whether the policy runs a segmenter: a target-class network finds its class with one, unless it is given
+    the renderer's instance mask (--oracle-mask)."""
+    return arch.adapter == "target" and not oracle_mask
+
+
 def wrap_network(
     arch: Architecture,
     input_kind: str,
@@ -126,15 +132,13 @@ def untrained_network_policy(
     grasps are noise.  Never what `--policy NAME` runs.
     """
     torch.manual_seed(seed)
-    module = build_network(arch, input_kind)
-    segmenter = build_segmenter() if arch.adapter == "target" and not oracle_mask else None
     return wrap_network(
         arch,
         input_kind,
         name,
-        module,
+        build_network(arch, input_kind),  # the grasp network first, then the segmenter: the seed's draws in order
         top_k,
-        segmenter=segmenter,
+        segmenter=build_segmenter() if runs_segmenter(arch, oracle_mask) else None,
         oracle_mask=oracle_mask,
         crop=crop,
         crop_source="the crop argument",
@@ -237,8 +241,7 @@ def load_network_policy(
         payload = _checked_payload(arch, input_kind, name, path)
         module = build_network(arch, input_kind, payload.get("module_options"))  # a published file's channels
         module.load_state_dict(payload["state_dict"])  # decoded to float32 by _checked_payload
-        target = arch.adapter == "target" and not oracle_mask
-        segmenter = _load_segmenter(payload, name, path) if target else None
+        segmenter = _load_segmenter(payload, name, path) if runs_segmenter(arch, oracle_mask) else None
     except PolicyError:
         raise
     except Exception as exc:

@@ -27,11 +27,10 @@ from graspsim.errors import PolicyError
 from graspsim.registry import TrainingRecipe
 from graspsim_policies.networks import recipes_paper  # LAH-Net, DrGNet, grid regressor, BCMFN
 from graspsim_policies.networks.build import build_network
+from graspsim_policies.networks.map_training import MAP_PARTS, adam, free_outside_grasps
 
 if TYPE_CHECKING:
     from graspsim_policies.architectures import Architecture
-
-MAP_PARTS = ("q", "cos", "sin", "width")  # the network's output order, and the batch's "maps" channels
 
 
 GEOMETRY_TERMS = ("grasp", "everywhere")
@@ -57,15 +56,11 @@ def map_loss(
         targets = [batch["maps"][:, i : i + 1] for i in range(len(MAP_PARTS))]
         outputs = module(batch["x"])[:4]
         if geometry == "grasp":
-            outputs = recipes_paper.free_outside_grasps(outputs, targets)
+            outputs = free_outside_grasps(outputs, targets)
         parts = {name: criterion(out, t) for name, out, t in zip(MAP_PARTS, outputs, targets, strict=True)}
         return {"loss": sum(parts.values()), **parts}
 
     return loss
-
-
-def adam(lr: float) -> Callable[[list], torch.optim.Optimizer]:
-    return lambda parameters: torch.optim.Adam(parameters, lr=lr)
 
 
 def _map_recipe(
@@ -119,10 +114,7 @@ RECIPES: dict[str, Callable[..., TrainingRecipe]] = {
     "ggcnn2": ggcnn_recipe,
     "grconvnet": grconvnet_recipe,
     "hmisr": hmisr_recipe,
-    "lahnet": recipes_paper.lahnet_recipe,
-    "drgnet": recipes_paper.drgnet_recipe,
-    "mmfusion": recipes_paper.mmfusion_recipe,
-    "bcmfn": recipes_paper.bcmfn_recipe,
+    **recipes_paper.PAPER_RECIPES,  # lahnet, drgnet, mmfusion, bcmfn
 }
 
 

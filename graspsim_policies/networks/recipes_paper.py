@@ -44,7 +44,7 @@ Choices where a paper is silent:
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable
 from typing import TYPE_CHECKING, Any
 
 import cv2
@@ -55,6 +55,7 @@ from torch.nn import functional
 from graspsim.map_adapter import Crop, normalise_depth, normalise_rgb
 from graspsim.registry import TrainingRecipe
 from graspsim_policies.networks.build import build_network
+from graspsim_policies.networks.map_training import MAP_PARTS, adam, free_outside_grasps
 
 if TYPE_CHECKING:
     from graspsim import Observation
@@ -74,22 +75,12 @@ BCMFN_WEIGHT_DECAY = 0.01
 BCMFN_DECAY_EVERY_EPOCHS = 10
 BCMFN_DECAY_FACTOR = 0.5
 BCMFN_JACQUARD_STEPS_PER_EPOCH = 3065  # Sec. 5.1: "Each epoch consisted of 3065 batches"
-MAP_NAMES = ("q", "cos", "sin", "width")
 
 
 def _map_targets(batch: dict) -> list[torch.Tensor]:
     """batch["maps"] (B, 4, S, S) as four (B, 1, S, S) targets in the network's output order."""
     maps = batch["maps"]
     return [maps[:, i : i + 1] for i in range(maps.shape[1])]
-
-
-def free_outside_grasps(preds: Sequence[torch.Tensor], targets: Sequence[torch.Tensor]) -> tuple[torch.Tensor, ...]:
-    """The predictions with every map after Q (the angle, width and height maps) set to its target wherever no
-    grasp is labelled (target Q = 0): a per-pixel loss then counts those maps only where a grasp is, still
-    averaged over every pixel (graspsim's training rule for all map networks:
-    graspsim_policies.networks.recipes.map_loss)."""
-    where = targets[0] > 0
-    return (preds[0], *(torch.where(where, p, t.to(p)) for p, t in zip(preds[1:], targets[1:], strict=True)))
 
 
 def _summed_map_loss(
@@ -141,7 +132,7 @@ def iat_teacher_recipe(
         input_kind="rgb",
         input_size=int(input_size),
         loss=loss,
-        optimiser=lambda parameters: torch.optim.Adam(parameters, lr=lr),
+        optimiser=adam(lr),
         batch_size=int(batch_size),
         needs=frozenset({"reference"}),
         input_fn=uncentred_input("rgb"),
@@ -174,7 +165,7 @@ def lahnet_recipe(
     def loss(batch: dict) -> dict[str, torch.Tensor]:
         out = module.forward_train(batch["x"], teacher=teacher)
         targets = tuple(t.to(out["q"]) for t in _map_targets(batch))
-        preds = free_outside_grasps(tuple(out[k] for k in MAP_NAMES), targets)
+        preds = free_outside_grasps(tuple(out[k] for k in MAP_PARTS), targets)
         parts = criterion(preds, targets, out.get("enhanced"), out.get("teacher"))
         alpha_gd, alpha_le = criterion.alphas
         named = {k: v.detach() for k, v in parts.items() if k != "loss"}
@@ -185,7 +176,7 @@ def lahnet_recipe(
         input_kind=input_kind,
         input_size=size,
         loss=loss,
-        optimiser=lambda parameters: torch.optim.Adam(parameters, lr=lr),
+        optimiser=adam(lr),
         batch_size=int(batch_size),
         needs=frozenset({"maps"}),
         trainable={"loss_state_dict": criterion},
@@ -261,14 +252,14 @@ def drgnet_recipe(
     def loss(batch: dict) -> dict[str, torch.Tensor]:
         preds = module(batch["x"])  # q, cos, sin, width, height
         targets = [*_map_targets(batch), batch["height"]]
-        return _summed_map_loss(preds, targets, (*MAP_NAMES, "height"), functional.mse_loss)
+        return _summed_map_loss(preds, targets, (*MAP_PARTS, "height"), functional.mse_loss)
 
     return TrainingRecipe(
         module=module,
         input_kind=input_kind,
         input_size=int(arch.size),
         loss=loss,
-        optimiser=lambda parameters: torch.optim.Adam(parameters, lr=lr),
+        optimiser=adam(lr),
         batch_size=int(batch_size),
         needs=frozenset({"maps", "height"}),
         input_fn=drgnet_input,
@@ -387,7 +378,7 @@ def bcmfn_recipe(
     module = build_network(arch, input_kind)
 
     def loss(batch: dict) -> dict[str, torch.Tensor]:
-        return _summed_map_loss(module(batch["x"]), _map_targets(batch), MAP_NAMES, _smooth_l1)
+        return _summed_map_loss(module(batch["x"]), _map_targets(batch), MAP_PARTS, _smooth_l1)
 
     return TrainingRecipe(
         module=module,
