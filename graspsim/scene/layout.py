@@ -201,7 +201,8 @@ class SettledScene(Protocol):
     """What choose_target reads of a settled scene (graspsim.scene.scene.Scene), named here so that the layout,
     which the scene builds with, needs nothing of the scene module."""
 
-    objects: Sequence[ObjectSpec]
+    @property
+    def objects(self) -> Sequence[ObjectSpec]: ...
 
     def on_table(self, k: int) -> bool: ...
 
