@@ -48,8 +48,13 @@ class PrincipalAxisPolicy:
     inputs = "depth"  # no RGB is rendered for it
 
     def __init__(
-        self, height_threshold_m: float = 0.008, min_blob_px: int = 40, margin_m: float = 0.02,
-        choose: str = "largest", ransac_iters: int = 100, sample_stride: int = 4,
+        self,
+        height_threshold_m: float = 0.008,
+        min_blob_px: int = 40,
+        margin_m: float = 0.02,
+        choose: str = "largest",
+        ransac_iters: int = 100,
+        sample_stride: int = 4,
     ) -> None:
         if choose not in ("largest", "nearest_centre"):
             raise ValueError(f"choose must be 'largest' or 'nearest_centre', got {choose!r}")
