@@ -361,16 +361,16 @@ def test_parameters_are_counted_on_the_meta_device(monkeypatch):
     """Counting builds every module on torch's meta device: shapes only, no weights allocated."""
     import torch
 
-    from graspsim_policies.networks import factories
+    from graspsim_policies.networks import build
 
     devices = set()
-    numel = factories._numel
+    numel = build.learned_parameters
 
     def spy(module: torch.nn.Module) -> int:
         devices.update(p.device.type for p in module.parameters())
         return numel(module)
 
-    monkeypatch.setattr(factories, "_numel", spy)
+    monkeypatch.setattr(build, "learned_parameters", spy)
     for entry in registered_policies().values():
         entry.parameter_parts()
     assert devices == {"meta"}
