@@ -18,7 +18,7 @@ from graspsim.records import flatten
 from graspsim.report.collect import CELL_FIELDS, Run
 from graspsim.report.pairing import MCNEMAR_METHOD, Flip, mcnemar_exact, outcomes_by_index, pair_outcomes
 from graspsim.report.stats import NEWCOMBE_METHOD, paired_difference_interval
-from graspsim.report.summary import rate_with_interval
+from graspsim.report.summary import rate_text, rate_with_interval
 
 # config paths (below config.) a paired comparison may differ in: the light and the interferences
 VARYING_CONFIG = tuple(f"{section}.{name}" for section, name in (("scene", "light"), ("scene", "light_scale")))
@@ -138,17 +138,8 @@ def _flip_json(flip: Flip, run_a: Run, run_b: Run) -> dict[str, Any]:
     }
 
 
-def _percent(value: float) -> str:
-    return f"{value * 100:.1f} %"
-
-
 def _side_line(name: str, side: dict[str, Any]) -> str:
-    lo, hi = side["ci95"]
-    rate = side["rate"] or 0.0
-    return (
-        f"{name}  {side['label']}: {side['successes']}/{side['attempts']} = {_percent(rate)} "
-        f"(95 % CI {lo * 100:.1f}-{hi * 100:.1f} %, Wilson)  {side['dir']}"
-    )
+    return f"{name}  {side['label']}: {rate_text(side)}  {side['dir']}"
 
 
 def _shown(value: Any) -> str:

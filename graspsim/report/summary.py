@@ -46,6 +46,20 @@ def rate_with_interval(successes: int, n: int) -> dict[str, Any]:
     }
 
 
+def percent_text(value: float) -> str:
+    """A fraction as the check and the comparison print it: "87.5 %"."""
+    return f"{value * 100:.1f} %"
+
+
+def rate_text(rate: dict[str, Any]) -> str:
+    """A rate_with_interval in words: "35/40 = 87.5 % (95 % CI 73.9-94.5 %, Wilson)"."""
+    lo, hi = rate["ci95"]
+    return (
+        f"{rate['successes']}/{rate['attempts']} = {percent_text(rate['rate'] or 0.0)} "
+        f"(95 % CI {lo * 100:.1f}-{hi * 100:.1f} %, Wilson)"
+    )
+
+
 def _grouped(records: list[dict[str, Any]], key: str) -> dict[str, Any]:
     counts: dict[str, list[int]] = defaultdict(lambda: [0, 0])
     for rec in records:

@@ -26,7 +26,7 @@ from scipy import stats
 from graspsim.policy import PolicyRef
 from graspsim.provenance import machine, machine_differences
 from graspsim.report.pairing import mcnemar_exact_worse, outcomes_by_index, pair_outcomes
-from graspsim.report.summary import rate_with_interval
+from graspsim.report.summary import percent_text, rate_text, rate_with_interval
 from graspsim.studies.check_baseline import Baseline, Record, attempt_row, differences_text, protocol_differences
 
 DEFAULT_ALPHA = 0.05
@@ -213,25 +213,13 @@ def _reasons(candidate: dict[str, Any], min_rate: float, p: float, alpha: float)
     reasons = []
     rate = candidate["rate"] or 0.0
     if rate < min_rate:
-        reasons.append(f"the success rate {_percent(rate)} is below --min-rate {_percent(min_rate)}")
+        reasons.append(f"the success rate {percent_text(rate)} is below --min-rate {percent_text(min_rate)}")
     if p < alpha:
         reasons.append(f"significantly below the baseline: p = {p:.3g} < alpha {alpha:g}")
     return reasons
 
 
 # ---- the explanation ------------------------------------------------------------------------------------------------
-
-
-def _percent(value: float) -> str:
-    return f"{value * 100:.1f} %"
-
-
-def _rate_text(side: dict[str, Any]) -> str:
-    lo, hi = side["ci95"]
-    return (
-        f"{side['successes']}/{side['attempts']} = {_percent(side['rate'] or 0.0)} "
-        f"(95 % CI {lo * 100:.1f}-{hi * 100:.1f} %, Wilson)"
-    )
 
 
 def _test_line(result: CheckResult) -> str:
@@ -256,13 +244,12 @@ def format_result(result: CheckResult) -> str:
     compared = "the same attempts" if result.paired else "its own attempts"
     lines = [
         f"graspsim check: {head}",
-        f"  candidate {result.candidate['label']}: {_rate_text(result.candidate)}",
-        f"  baseline  {result.baseline['label']} ({result.baseline['path']}, {compared}): "
-        f"{_rate_text(result.baseline)}",
+        f"  candidate {result.candidate['label']}: {rate_text(result.candidate)}",
+        f"  baseline  {result.baseline['label']} ({result.baseline['path']}, {compared}): {rate_text(result.baseline)}",
         f"  {_test_line(result)}",
     ]
     if result.min_rate > 0:
-        lines.append(f"  min rate {_percent(result.min_rate)}")
+        lines.append(f"  min rate {percent_text(result.min_rate)}")
     lines += [f"  {note}" for note in result.notes]
     if result.flips:
         lines.append(f"  attempts that flipped from success to failure: {len(result.flips)}")

@@ -200,7 +200,7 @@ def claim_sweep(out: Path, identity: dict[str, Any]) -> None:
     else:
         refuse_foreign_folder(out)
     out.mkdir(parents=True, exist_ok=True)
-    _write_json(sweep_file, identity)
+    write_json(sweep_file, identity)
 
 
 def refuse_foreign_folder(out: Path) -> None:
@@ -211,10 +211,6 @@ def refuse_foreign_folder(out: Path) -> None:
     ours = {LOCK_FILE, "sweep.tmp"}  # sweep.tmp: an older graspsim's temporary sweep.json
     if any(p.name not in ours and not is_temporary(p) for p in out.iterdir()):
         raise SpecError("command line", "--out", str(out), "is a folder that holds no sweep.json; use another --out")
-
-
-def _write_json(path: Path, data: Any) -> None:
-    write_json(path, data)
 
 
 CellRecordFn = Callable[[Cell, Record], None]
@@ -255,7 +251,7 @@ def run_sweep(
         finally:
             backend.close()
         summary = sweep_summary(request, cells, summaries)
-        _write_json(out / SWEEP_SUMMARY_FILE, summary)
+        write_json(out / SWEEP_SUMMARY_FILE, summary)
     return summary
 
 
