@@ -40,6 +40,7 @@ from graspsim import checkpoint as codec
 from graspsim.atomic import write_json
 from graspsim.dataset import store
 from graspsim.errors import SpecError
+from graspsim.progress import progress_bar
 from graspsim.registry import PolicyEntry, TrainingRecipe, policy_entry
 from graspsim.training.checkpoints import (
     Progress,
@@ -253,8 +254,6 @@ class TrainingRun:
 
     def run(self) -> dict[str, Any]:
         """Train to settings.epochs (from last.pt with --resume), ship NAME.pt, write run.json."""
-        from tqdm import tqdm
-
         s = self.settings
         self.run_dir.mkdir(parents=True, exist_ok=True)
         if s.resume:
@@ -270,14 +269,7 @@ class TrainingRun:
         self._last_save = time.monotonic()
         validation = None
         total = s.epochs * self.steps
-        bar = tqdm(
-            total=total,
-            initial=min(self.progress.global_step, total),
-            desc=self.name,
-            unit="step",
-            disable=not s.progress,
-            dynamic_ncols=True,
-        )
+        bar = progress_bar(total, not s.progress, "step", initial=min(self.progress.global_step, total), desc=self.name)
         finished = False
         with self.interrupt.listening():
             try:
