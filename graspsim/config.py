@@ -6,7 +6,7 @@ ExecutionConfig; what is built in SceneConfig.  All are frozen dataclasses: an a
 
 Each config checks its fields when it is built: a field's check sits in its metadata (`check`, and `choices`
 for a name drawn from a registry or a Literal), so a bad value is a SpecError naming the class, the field and
-the value, from Python as from the command line (which builds its flags from these fields: graspsim/cli.py).
+the value, from Python as from the command line (which builds its flags from these fields: graspsim/commands/flags.py).
 What needs the object set (does it hold the target's family, enough objects for the pile?) is checked by
 `check_against_objects` once the set is loaded; `validate_scene` does both.
 """

@@ -18,6 +18,7 @@ from typing import Any, NoReturn
 from graspsim.config import AttemptConfig
 from graspsim.errors import SpecError, escape_controls, shown_path
 from graspsim.policy import PolicyRef, load_policy
+from graspsim.progress import progress_bar
 
 DEBUG_HELP = "show the full traceback of an error instead of one line"
 
@@ -52,13 +53,6 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
 
 
 # --- progress --------------------------------------------------------------------------------------------
-
-
-def progress_bar(total: int | None, quiet: bool, unit: str, **options: Any) -> Any:
-    """A tqdm bar on stderr (stdout keeps the tables and JSON), none under --quiet; `options` are tqdm's."""
-    from tqdm import tqdm
-
-    return tqdm(total=total, disable=quiet, unit=unit, dynamic_ncols=True, file=sys.stderr, **options)
 
 
 def run_progress(
