@@ -33,7 +33,7 @@ from graspsim.commands.flags import (
     probability_arg,
     worker_count_arg,
 )
-from graspsim.commands.show import film_one
+from graspsim.commands.show import attempt_frames
 from graspsim.errors import SpecError
 from graspsim.policy import PolicyRef, parse_policy_args
 
@@ -207,9 +207,7 @@ def _replay_note(row: dict[str, Any], record: dict[str, Any]) -> str:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from graspsim.protocol.rig import Rig
     from graspsim.report.strip import compose_strip
-    from graspsim.studies.inspect import capture_attempt_frames
 
     video = video_path(args.video) if args.video is not None else None
     baseline, request = _replay_request(args)
@@ -218,10 +216,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
         name = f"replay-{request.seed}-{args.index}.png"
         out = writable_out(image_path(args.out or ".", name), "--out", folder=False)
     policy = checked_policy(request.policy, request.config)
-    if video is None:
-        record, frames, view = capture_attempt_frames(Rig(request.config), policy, request.seed, args.index)
-    else:
-        record, frames, view = film_one(request, policy, args.index, video, args.video_speed)
+    record, frames, view = attempt_frames(request, policy, args.index, video, args.video_speed)
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
         compose_strip(record, frames, view, out, rules=request.config.scoring)

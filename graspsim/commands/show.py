@@ -97,7 +97,7 @@ def _show_request(args: argparse.Namespace) -> tuple[Any, Path | None]:
 
 def journal_note(record: dict[str, Any], run_dir: Path | None) -> str:
     """Whether the shown attempt ended as the run's journal says it did."""
-    from graspsim.protocol.journal import ATTEMPTS_FILE, read_journal
+    from graspsim.records import ATTEMPTS_FILE, read_journal
 
     if run_dir is None:
         return ""
@@ -109,10 +109,17 @@ def journal_note(record: dict[str, Any], run_dir: Path | None) -> str:
     return f" (the journal says {logged['outcome']['category']}: the run is not reproduced here)"
 
 
-def film_one(request: Any, policy: Any, index: int, video: Path, speed: float) -> tuple[Any, Any, Any]:
-    """`show --video` (and `replay --video`): the attempt filmed; its record, strip frames and policy view, as
-    capture_attempt_frames gives them."""
+def attempt_frames(
+    request: Any, policy: Any, index: int, video: Path | None, speed: float
+) -> tuple[Any, Any, Any]:
+    """`show` and `replay`: the attempt run once, its record, strip frames and policy view; with `video`, filmed
+    into that file as it runs (at `speed` simulated seconds per second)."""
     from graspsim.protocol.rig import Rig
+
+    if video is None:
+        from graspsim.studies.inspect import capture_attempt_frames
+
+        return capture_attempt_frames(Rig(request.config), policy, request.seed, index)
     from graspsim.studies.video_capture import VideoSettings, film_attempt
 
     settings = VideoSettings(speed=speed)
@@ -121,9 +128,7 @@ def film_one(request: Any, policy: Any, index: int, video: Path, speed: float) -
 
 
 def cmd_show(args: argparse.Namespace) -> int:
-    from graspsim.protocol.rig import Rig
     from graspsim.report.strip import compose_strip
-    from graspsim.studies.inspect import capture_attempt_frames
 
     video = video_path(args.video) if args.video is not None else None
     request, run_dir = _show_request(args)
@@ -131,10 +136,7 @@ def cmd_show(args: argparse.Namespace) -> int:
     if video is None or args.out:
         out = writable_out(image_path(args.out or run_dir, f"attempt-{request.seed}-{args.index}.png"), "--out", False)
     policy = checked_policy(request.policy, request.config)
-    if video is None:
-        record, frames, policy_view = capture_attempt_frames(Rig(request.config), policy, request.seed, args.index)
-    else:
-        record, frames, policy_view = film_one(request, policy, args.index, video, args.video_speed)
+    record, frames, policy_view = attempt_frames(request, policy, args.index, video, args.video_speed)
     if out is not None:
         compose_strip(record, frames, policy_view, out, rules=request.config.scoring)
     category = record["outcome"]["category"]
