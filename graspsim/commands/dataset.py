@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from graspsim.commands.common import HelpFormatter, progress_bar, writable_file, writable_out
+from graspsim.commands.common import HelpFormatter, writable_file, writable_out
 from graspsim.commands.flags import (
     add_config_args,
     config_from_flags,
@@ -19,6 +19,7 @@ from graspsim.commands.flags import (
     worker_count_arg,
 )
 from graspsim.errors import SpecError
+from graspsim.progress import progress_bar
 
 COMMANDS = (("dataset", "make physics-labelled training data (dataset generate), check its labels against the arm"),)
 GENERATE_HELP = "scenes rendered under each light level, their grasps labelled by floating-gripper trials"

@@ -8,9 +8,10 @@ import json
 from typing import Any
 
 from graspsim.atomic import write_text
-from graspsim.commands.common import EXIT_POLICY_FAILED, checked_policy, policy_failed_exit, progress_bar, writable_file
+from graspsim.commands.common import EXIT_POLICY_FAILED, checked_policy, policy_failed_exit, writable_file
 from graspsim.commands.flags import add_policy_args, light_levels_arg, policy_ref
 from graspsim.errors import SpecError
+from graspsim.progress import progress_bar
 
 COMMANDS = (
     ("evaluate", "a policy's Cornell rectangle accuracy on a dataset's held-out split, image- and object-wise"),

@@ -8,8 +8,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from graspsim.commands.common import progress_bar, used_workers, writable_out
+from graspsim.commands.common import used_workers, writable_out
 from graspsim.commands.flags import add_config_args, add_seed, attempt_count_arg, config_from_flags, worker_count_arg
+from graspsim.progress import progress_bar
 
 COMMANDS = (
     ("sensitivity", "the benchmark's calibration: success against a ground-truth grasp spoiled along each axis"),

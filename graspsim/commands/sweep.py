@@ -13,7 +13,6 @@ from graspsim.commands.common import (
     EXIT_POLICY_FAILED,
     default_text,
     policy_failed_exit,
-    progress_bar,
     protocol_attempts,
     used_workers,
     writable_out,
@@ -32,6 +31,7 @@ from graspsim.commands.flags import (
 from graspsim.config import AttemptConfig
 from graspsim.errors import SpecError
 from graspsim.policy import PolicyRef, check_policy_text, parse_policy_args
+from graspsim.progress import progress_bar
 
 COMMANDS = (("sweep", "policies x light levels x interference sets on the same scenes: a run per cell, one summary"),)
 DEFAULT_ATTEMPTS = 200
