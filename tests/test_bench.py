@@ -17,7 +17,7 @@ from graspsim.policy import PolicyRef, load_policy
 from graspsim.protocol.attempt import run_attempt
 from graspsim.sensors.camera import CAMERAS
 from graspsim.studies.bench import (
-    SECTIONS,
+    BENCH_SECTIONS,
     BenchRequest,
     PhysicsFloor,
     booked_physics,
@@ -146,7 +146,7 @@ def test_skip_leaves_sections_out():
     assert parse_skip(None) == frozenset()
     with pytest.raises(SpecError, match="unknown section 'gpu'"):
         parse_skip("render,gpu")
-    skip = frozenset(set(SECTIONS) - {"floor"})
+    skip = frozenset(set(BENCH_SECTIONS) - {"floor"})
     result = run_bench(BenchRequest(AttemptConfig(), ORACLE, attempts=1, skip=skip))
     assert set(result) == {"request", "skipped", "floor"}  # the attempts ran for the floor, phases not shown
     assert result["skipped"] == sorted(skip) and result["floor"]["replayed"] == 1

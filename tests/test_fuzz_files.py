@@ -35,10 +35,10 @@ import tomli_w
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from graspsim.config import AttemptConfig
+from graspsim.config import SECTIONS, AttemptConfig
 from graspsim.errors import GraspsimError
 from graspsim.paths import OBJECT_SETS_DIR
-from graspsim.protocol.protocol_file import SECTIONS, load_protocol, protocol_files
+from graspsim.protocol.protocol_file import load_protocol, protocol_files
 from graspsim.scene.lights import LIGHT_LEVELS
 from graspsim.scene.objects import FAMILIES, available_sets, load_object_set
 from graspsim.sensors.perturb import PERTURBATIONS

@@ -350,7 +350,6 @@ def protocol_files(folder: str | Path = PROTOCOLS_DIR) -> list[Path]:
 
 
 __all__ = [
-    "SECTIONS",
     "TOP_LEVEL_OVERRIDES",
     "PaperEntry",
     "PaperFigure",

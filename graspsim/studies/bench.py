@@ -1,6 +1,6 @@
 """`graspsim bench`: the one place for the harness's performance numbers, each section a plain dict (JSON as is).
 
-Sections (SECTIONS; any may be skipped):
+Sections (BENCH_SECTIONS; any may be skipped):
 
 - `phases`: wall seconds per phase of N attempts in this process (median, p90), from each record's `timings`,
   and what building the scene and loading the policy cost.
@@ -36,7 +36,7 @@ from graspsim.provenance import machine
 from graspsim.studies.bench_floor import PhysicsFloor, summarise_floor
 from graspsim.studies.bench_phases import booked_physics, execution_phases, summarise_phases
 from graspsim.studies.bench_render import camera_presets, measure_render
-from graspsim.studies.bench_request import SECTIONS, BenchRequest, Log, parse_skip
+from graspsim.studies.bench_request import BENCH_SECTIONS, BenchRequest, Log, parse_skip
 from graspsim.studies.bench_table import format_bench
 from graspsim.studies.bench_workers import measure_workers, worker_counts
 
@@ -131,7 +131,7 @@ def machine_facts() -> dict[str, Any]:
 
 
 __all__ = [
-    "SECTIONS",
+    "BENCH_SECTIONS",
     "BenchRequest",
     "PhysicsFloor",
     "booked_physics",

@@ -9,7 +9,7 @@ from graspsim.config import AttemptConfig
 from graspsim.errors import SpecError
 from graspsim.policy import PolicyRef
 
-SECTIONS = ("phases", "floor", "render", "workers", "machine")
+BENCH_SECTIONS = ("phases", "floor", "render", "workers", "machine")
 Log = Callable[[str], None]
 
 
@@ -35,10 +35,11 @@ class BenchRequest:
 def parse_skip(text: str | None) -> frozenset[str]:
     """`render,workers` -> the sections to leave out; an unknown name is refused with the known ones."""
     names = frozenset(part.strip() for part in (text or "").split(",") if part.strip())
-    unknown = sorted(names - set(SECTIONS))
+    unknown = sorted(names - set(BENCH_SECTIONS))
     if unknown:
-        raise SpecError("command line", "--skip", text, f"unknown section {unknown[0]!r}; known: {', '.join(SECTIONS)}")
+        known = ", ".join(BENCH_SECTIONS)
+        raise SpecError("command line", "--skip", text, f"unknown section {unknown[0]!r}; known: {known}")
     return names
 
 
-__all__ = ["BenchRequest", "Log", "SECTIONS", "parse_skip"]
+__all__ = ["BenchRequest", "Log", "BENCH_SECTIONS", "parse_skip"]
