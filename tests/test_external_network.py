@@ -13,8 +13,8 @@ import pytest
 
 from graspsim.config import AttemptConfig, SceneConfig
 from graspsim.policy import PolicyRef
-from graspsim.protocol.journal import read_journal
 from graspsim.protocol.runner import RunRequest, run_protocol
+from graspsim.records import read_journal
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")  # tests/conftest.py
 

@@ -19,9 +19,9 @@ import pytest
 
 from graspsim.atomic import LOCK_FILE, FolderHeldError, WriteError, hold, replacing, write_text
 from graspsim.cli import main
-from graspsim.protocol.journal import REFUSED_FILE, read_journal, scan_journal
 from graspsim.protocol.request import RunRequest
 from graspsim.protocol.runner import PendingAttempts, run_protocol
+from graspsim.records import REFUSED_FILE, read_journal, scan_journal
 
 ATTEMPTS, SEED = 3, 3
 RUN = ["run", "--policy", "oracle", "--objects", "primitives", "--seed", str(SEED), "--quiet"]

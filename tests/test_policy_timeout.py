@@ -11,9 +11,9 @@ from pathlib import Path
 import pytest
 
 from graspsim.policy import PolicyRef
-from graspsim.protocol.journal import read_journal
 from graspsim.protocol.protocol_file import load_protocol
 from graspsim.protocol.runner import run_protocol
+from graspsim.records import read_journal
 from graspsim.time_limit import PolicyTimeout, call_with_time_limit
 
 SLEEPY, AWAKE = "box_cube_45", "box_flat_80x50x25"

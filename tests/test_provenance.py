@@ -14,8 +14,9 @@ import pytest
 
 from graspsim import provenance
 from graspsim.cli import main
-from graspsim.protocol.journal import RunDirectory, read_journal
+from graspsim.protocol.journal import RunDirectory
 from graspsim.protocol.request import RunRequest
+from graspsim.records import read_journal
 from graspsim.report.paired import MACHINE_CAVEAT as COMPARE_CAVEAT
 from graspsim.studies import check
 

@@ -9,9 +9,9 @@ from graspsim.config import AttemptConfig
 from graspsim.policy import PolicyRef, load_policy
 from graspsim.protocol.attempt import run_attempt
 from graspsim.protocol.backends import SerialBackend
-from graspsim.protocol.journal import read_journal
 from graspsim.protocol.rig import Rig
 from graspsim.protocol.runner import RunRequest, run_protocol
+from graspsim.records import read_journal
 from graspsim.report.summary import summarise
 
 REQUEST = RunRequest(AttemptConfig(), PolicyRef("oracle"), attempts=6, seed=3)

@@ -16,8 +16,9 @@ from graspsim.commands.run import default_out
 from graspsim.config import AttemptConfig, ExecutionConfig, SceneConfig, SensorConfig
 from graspsim.errors import SpecError
 from graspsim.policy import PolicyRef
-from graspsim.protocol.journal import DifferentRunError, read_journal
+from graspsim.protocol.journal import DifferentRunError
 from graspsim.protocol.runner import RunRequest, run_protocol
+from graspsim.records import read_journal
 from graspsim.report.summary import format_table
 
 CONFIG = AttemptConfig()

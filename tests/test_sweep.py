@@ -19,7 +19,7 @@ from graspsim.cli import main
 from graspsim.config import AttemptConfig
 from graspsim.errors import SpecError
 from graspsim.policy import PolicyRef
-from graspsim.protocol.journal import read_journal
+from graspsim.records import read_journal
 from graspsim.report.summary import wilson_interval
 from graspsim.studies.sweep import (
     SWEEP_FILE,

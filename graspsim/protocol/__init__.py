@@ -7,11 +7,12 @@ function, the run directory and its journal, and the backends that schedule atte
 
 from graspsim.protocol.attempt import run_attempt
 from graspsim.protocol.backends import Backend, ProcessPoolBackend, SerialBackend
-from graspsim.protocol.journal import RunDirectory, read_journal
+from graspsim.protocol.journal import RunDirectory
 from graspsim.protocol.request import RunRequest
 from graspsim.protocol.rig import NEEDS, Rig
 from graspsim.protocol.runner import run_protocol
 from graspsim.protocol.seeds import attempt_rng, sensor_rng
+from graspsim.records import read_journal
 
 __all__ = [
     "NEEDS",

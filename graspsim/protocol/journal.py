@@ -29,11 +29,7 @@ from graspsim.atomic import hold, write_bytes, write_failed, write_text
 from graspsim.errors import GraspsimError, SpecError
 from graspsim.provenance import machine_differences
 from graspsim.records import (
-    ATTEMPTS_FILE,
     PROVENANCE_KEYS,
-    REFUSED_FILE,
-    RUN_FILE,
-    SUMMARY_FILE,
     JournalScan,
     Record,
     RecordCheck,
@@ -42,7 +38,6 @@ from graspsim.records import (
     flatten,
     identity_of,
     journal_line,
-    read_journal,
     scan_journal,
 )
 
@@ -223,22 +218,10 @@ class RunDirectory(RunFiles):
 
 
 __all__ = [
-    "ATTEMPTS_FILE",
     "GROWABLE_KEYS",
-    "PROVENANCE_KEYS",
-    "REFUSED_FILE",
-    "RUN_FILE",
-    "SUMMARY_FILE",
     "DifferentRunError",
-    "JournalScan",
-    "RecordCheck",
-    "RefusedLine",
     "RunDirectory",
-    "flatten",
     "identity_differences",
-    "identity_of",
-    "read_journal",
     "refusal_warnings",
     "rewrite_journal",
-    "scan_journal",
 ]

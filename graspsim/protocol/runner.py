@@ -19,9 +19,10 @@ from graspsim import config as config_module
 from graspsim import provenance
 from graspsim.policy import load_policy
 from graspsim.protocol.backends import Backend, default_backend
-from graspsim.protocol.journal import ATTEMPTS_FILE, RUN_FILE, SUMMARY_FILE, RunDirectory, read_journal
+from graspsim.protocol.journal import RunDirectory
 from graspsim.protocol.request import RunRequest
 from graspsim.protocol.seeds import attempt_rng, sensor_rng
+from graspsim.records import ATTEMPTS_FILE, RUN_FILE, SUMMARY_FILE, read_journal
 from graspsim.report.summary import summarise
 
 ProgressFn = Callable[[dict[str, Any]], None]

@@ -25,9 +25,9 @@ from graspsim.grasp import coerce_prediction
 from graspsim.map_adapter import table_crop
 from graspsim.policy import load_policy, policy_needs
 from graspsim.protocol.attempt import jsonable, run_attempt
-from graspsim.protocol.journal import ATTEMPTS_FILE, read_journal
 from graspsim.protocol.request import RunRequest
 from graspsim.protocol.rig import Rig
+from graspsim.records import ATTEMPTS_FILE, read_journal
 from graspsim.report.video import VIDEO_FPS, AttemptVideo, VideoStats, choose_attempts, publish, video_name
 from graspsim.scene.lights import get_light_level
 from graspsim.studies.inspect import SIDE_CAMERA
