@@ -31,6 +31,7 @@ if TYPE_CHECKING:
 
 ENTRY_POINT_GROUP = "graspsim.policies"
 POLICY_INPUTS = ("depth", "rgb", "rgbd", "ground_truth", "none")
+RESOURCE_KEYS = ("num_cpus", "num_gpus", "memory_mb")  # what an entry's `resources` may ask of a Ray node
 
 
 @dataclass(frozen=True)
@@ -87,8 +88,9 @@ class PolicyEntry:
     path), `parameters` (a callable giving its learned parameters per sub-network, counted without allocating
     them, e.g. on torch's meta device) and `untrained_factory(seed=..., **kwargs)` (the same pipeline on freshly
     initialised weights, for timing and pipeline tests; never what `--policy NAME` runs) and, to be trained by
-    `graspsim train`, `training_factory(**kwargs)` (a TrainingRecipe).  Every entry cites its `paper` unless
-    it is a `baseline`.
+    `graspsim train`, `training_factory(**kwargs)` (a TrainingRecipe).  `resources` is what one copy of the
+    policy asks of a Ray node (num_cpus, num_gpus, memory_mb: --backend ray's actors, unless its flags say).
+    Every entry cites its `paper` unless it is a `baseline`.
     """
 
     name: str
@@ -104,6 +106,7 @@ class PolicyEntry:
     parameters: Callable[[], Mapping[str, int]] | None = None
     untrained_factory: Callable[..., Any] | None = None
     training_factory: Callable[..., TrainingRecipe] | None = None
+    resources: Mapping[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if not self.name or any(c in self.name for c in ":/\\ ") or self.name.endswith(".py"):
@@ -114,6 +117,12 @@ class PolicyEntry:
             raise PolicyError(f"policy entry {self.name!r}: cite its paper, or mark it baseline=True")
         if not callable(self.factory):
             raise PolicyError(f"policy entry {self.name!r}: factory {self.factory!r} is not callable")
+        for key, value in self.resources.items():
+            if key not in RESOURCE_KEYS or isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0:
+                raise PolicyError(
+                    f"policy entry {self.name!r}: resources {key!r} = {value!r}: each of {', '.join(RESOURCE_KEYS)} "
+                    "is a number of 0 or more"
+                )
 
     @property
     def needs_checkpoint(self) -> bool:

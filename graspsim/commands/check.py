@@ -12,6 +12,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+from graspsim.commands.backend_flags import add_backend_flags, chosen_backend, ray_settings
 from graspsim.commands.common import (
     checked_policy,
     image_path,
@@ -103,6 +104,7 @@ def _add_check(sub: Any) -> None:
     )
     check.add_argument("--json", action="store_true", help="print the verdict as JSON instead of text")
     check.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_backend_flags(check)
     check.set_defaults(func=cmd_check)
 
 
@@ -138,6 +140,7 @@ def _progress(args: argparse.Namespace, out: Path | None, attempts: int) -> tupl
 def cmd_check(args: argparse.Namespace) -> int:
     from graspsim.studies import check
 
+    ray_settings(args)  # a Ray flag without --backend ray, or Ray missing, refused before any folder exists
     out = writable_out(Path(args.out), "--out", folder=True) if args.out else None
     baseline = Path(args.baseline)
     writable_out(baseline, "--baseline", folder=False)
@@ -148,7 +151,8 @@ def cmd_check(args: argparse.Namespace) -> int:
         if args.update_baseline:
             check.refuse_other_protocol(baseline, dict(request.protocol), flag="--baseline")
         workers = used_workers(args.workers, request.attempts)
-        summary, records = check.run_candidate(request, out, workers, on_record, on_start)
+        with chosen_backend(args) as backend:
+            summary, records = check.run_candidate(request, out, workers, on_record, on_start, backend)
     finally:
         for bar in bars:
             bar.close()

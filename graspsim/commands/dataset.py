@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from graspsim.commands.backend_flags import add_backend_flags, ray_settings
 from graspsim.commands.common import HelpFormatter, writable_file, writable_out
 from graspsim.commands.flags import (
     add_config_args,
@@ -55,6 +56,7 @@ def register(sub: Any) -> None:
         "--out", required=True, help="the dataset folder (an existing one of the same settings resumes)"
     )
     generate.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_backend_flags(generate, "scenes")
     generate.set_defaults(func=cmd_generate)
     agreement = actions.add_parser("agreement", description=AGREEMENT_HELP, help=AGREEMENT_HELP)
     agreement.add_argument("--data", required=True, help="the dataset folder")
@@ -125,6 +127,7 @@ def cmd_generate(args: argparse.Namespace) -> int:
     from graspsim.dataset.generate import GenerateRequest, generate
 
     config = config_from_flags(args)
+    ray = ray_settings(args)  # a Ray flag without --backend ray, or Ray missing, refused before any folder exists
     out = writable_out(Path(args.out), "--out", folder=True)
     request = GenerateRequest(
         config,
@@ -144,7 +147,7 @@ def cmd_generate(args: argparse.Namespace) -> int:
             bar.update(1)
             bar.set_postfix(grasps=summary["grasps"], positive=summary["positives"], refresh=False)
 
-        report = generate(request, out, workers=args.workers, on_scene=on_scene)
+        report = generate(request, out, workers=args.workers, on_scene=on_scene, ray=ray)
         bar.update(report.skipped)
     if not args.quiet:
         rate = report.grasps / report.seconds if report.seconds else 0.0

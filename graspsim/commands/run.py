@@ -7,6 +7,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from graspsim.commands.backend_flags import add_backend_flags, chosen_backend, ray_settings
 from graspsim.commands.common import (
     EXIT_POLICY_FAILED,
     policy_failed_exit,
@@ -90,6 +91,7 @@ def register(sub: Any) -> None:
         "into RUN_DIR/videos/attempt-SEED-INDEX-CATEGORY.mp4 (a resumed run keeps the videos it has)",
     )
     add_video_speed(run)
+    add_backend_flags(run)
     run.set_defaults(func=cmd_run, flag_defaults=defaults_set_aside(overridable))
 
 
@@ -150,6 +152,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     # every field, and the object set against the config, before the runner is even imported: bad input
     # fails in a second or two, and before any run directory exists
     request = run_request(args)
+    ray_settings(args)  # a Ray flag without --backend ray, or Ray missing, refused before any folder exists
 
     from graspsim.protocol.runner import run_protocol
     from graspsim.report.summary import format_table
@@ -161,7 +164,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     on_start, on_record, bars = run_progress(args, out)
     workers = used_workers(args.workers, request.attempts)
     try:
-        summary = run_protocol(request, out, workers=workers, on_record=on_record, on_start=on_start)
+        with chosen_backend(args) as backend:
+            summary = run_protocol(
+                request, out, workers=workers, on_record=on_record, on_start=on_start, backend=backend
+            )
     finally:
         for bar in bars:
             bar.close()

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from graspsim.commands.backend_flags import add_backend_flags, chosen_backend, ray_settings
 from graspsim.commands.common import used_workers, writable_out
 from graspsim.commands.flags import add_config_args, add_seed, attempt_count_arg, config_from_flags, worker_count_arg
 from graspsim.progress import progress_bar
@@ -42,6 +43,7 @@ def register(sub: Any) -> None:
         help="folder: one run directory per point (OUT/AXIS/VALUE, resumed), sensitivity.json, sensitivity.png",
     )
     sens.add_argument("--quiet", action="store_true", help="no progress bar and no table")
+    add_backend_flags(sens)
     sens.set_defaults(func=cmd_sensitivity)
 
 
@@ -58,6 +60,7 @@ def cmd_sensitivity(args: argparse.Namespace) -> int:
     )
 
     config = config_from_flags(args)
+    ray_settings(args)  # a Ray flag without --backend ray, or Ray missing, refused before any folder exists
     points = parse_points(args.points)
     out = writable_out(Path(args.out), "--out", folder=True)
     request = SensitivityRequest(config, args.attempts, args.seed, points)
@@ -68,9 +71,15 @@ def cmd_sensitivity(args: argparse.Namespace) -> int:
             bar.write(f"{axis} {value_text(value)}: {summary['successes']}/{summary['attempts']}", file=sys.stderr)
 
         workers = used_workers(args.workers, args.attempts)
-        report = run_sensitivity(
-            request, out, workers, on_record=lambda _: bar.update(1), on_point=None if args.quiet else on_point
-        )
+        with chosen_backend(args) as backend:
+            report = run_sensitivity(
+                request,
+                out,
+                workers,
+                on_record=lambda _: bar.update(1),
+                on_point=None if args.quiet else on_point,
+                backend=backend,
+            )
     if not args.quiet:
         print(format_report(report))
     print(f"wrote {out / REPORT_FILE} and {out / PLOT_FILE}")

@@ -109,9 +109,7 @@ def journal_note(record: dict[str, Any], run_dir: Path | None) -> str:
     return f" (the journal says {logged['outcome']['category']}: the run is not reproduced here)"
 
 
-def attempt_frames(
-    request: Any, policy: Any, index: int, video: Path | None, speed: float
-) -> tuple[Any, Any, Any]:
+def attempt_frames(request: Any, policy: Any, index: int, video: Path | None, speed: float) -> tuple[Any, Any, Any]:
     """`show` and `replay`: the attempt run once, its record, strip frames and policy view; with `video`, filmed
     into that file as it runs (at `speed` simulated seconds per second)."""
     from graspsim.protocol.rig import Rig

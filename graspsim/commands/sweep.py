@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from graspsim.commands.backend_flags import add_backend_flags, chosen_backend, ray_settings
 from graspsim.commands.common import (
     EXIT_POLICY_FAILED,
     default_text,
@@ -168,6 +169,7 @@ def _add_run_flags(parser: argparse.ArgumentParser) -> None:
         help="exit 0 even when, in a cell, more than half the attempts end in policy_error or invalid_prediction "
         f"(else: the cells and their most frequent messages, exit {EXIT_POLICY_FAILED})",
     )
+    add_backend_flags(parser)
 
 
 def _policies(text: str, policy_args: list[str]) -> tuple[PolicyRef, ...]:
@@ -308,12 +310,14 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from graspsim.studies.sweep import SWEEP_SUMMARY_FILE, format_sweep_table, run_sweep
 
     request = sweep_request(args)
+    ray_settings(args)  # a Ray flag without --backend ray, or Ray missing, refused before any folder exists
     out = writable_out(Path(args.out), "--out", folder=True)
     total = len(request.cells()) * request.attempts
     on_start, on_record, bars = _progress(args, out, total)
     try:
         workers = used_workers(args.workers, request.attempts)
-        summary = run_sweep(request, out, workers=workers, on_record=on_record, on_start=on_start)
+        with chosen_backend(args) as backend:
+            summary = run_sweep(request, out, workers=workers, on_record=on_record, on_start=on_start, backend=backend)
     finally:
         for bar in bars:
             bar.close()

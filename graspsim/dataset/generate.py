@@ -10,6 +10,7 @@ so a scene's labels depend on (s, i) only, whatever the number of workers or the
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -334,7 +335,25 @@ def _write_in_worker(out: str, seed: int, index: int) -> dict[str, Any]:
     return _LABELLER.write(Path(out), seed, index)
 
 
-def _scene_results(request: GenerateRequest, out: Path, pending: list[int], workers: int) -> Iterator[dict]:
+def _labelled_scene(labeller: SceneLabeller, index: int, *, seed: int) -> tuple[int, Any, Any, Any, dict[str, Any]]:
+    """On a Ray actor: scene (seed, index)'s images and labels, for the driver to write (a node's disk may not
+    be the driver's)."""
+    rgb, obs, labels = labeller.label(seed, index)
+    return index, rgb, obs.depth, obs.mask, labels
+
+
+def _scene_results(
+    request: GenerateRequest, out: Path, pending: list[int], workers: int, ray: Any = None
+) -> Iterator[dict]:
+    if ray is not None:  # scenes labelled on Ray actors, written here
+        from graspsim.protocol.ray_cluster import task_results
+
+        label = functools.partial(_labelled_scene, seed=request.seed)
+        scenes = task_results(ray, SceneLabeller, (request,), label, pending, len(pending))
+        for index, rgb, depth, mask, labels in scenes:
+            write_scene(out, index, rgb, depth, mask, labels)
+            yield _scene_summary(labels)
+        return
     if workers <= 1:
         labeller = SceneLabeller(request)
         for index in pending:
@@ -371,16 +390,18 @@ def generate(
     out: Path,
     workers: int = 1,
     on_scene: Callable[[dict[str, Any]], None] | None = None,
+    ray: Any = None,
 ) -> GenerationReport:
     """Write the scenes of `request` not yet in `out` (resuming an interrupted run), in parallel.  The folder is
-    held for the whole run (store.held), so a second generator into it is refused before its manifest is read."""
+    held for the whole run (store.held), so a second generator into it is refused before its manifest is read.
+    ray: RaySettings to label the scenes on Ray actors (this process writes them), else `workers` processes here."""
     t0 = time.perf_counter()
     with held(out):
         open_output(out, request)
         done = completed_scenes(out)
         pending = [i for i in range(request.scenes) if i not in done]
         report = GenerationReport(skipped=request.scenes - len(pending))
-        for summary in _scene_results(request, out, pending, workers):
+        for summary in _scene_results(request, out, pending, workers, ray):
             report.add(summary)
             if on_scene is not None:
                 on_scene(summary)

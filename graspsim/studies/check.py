@@ -66,11 +66,14 @@ def run_candidate(
     workers: int = 1,
     on_record: Callable[[Record], None] | None = None,
     on_start: Callable[[], None] | None = None,
+    backend: Any = None,
 ) -> tuple[dict[str, Any], list[Record]]:
     """The request's summary and records: run, or resumed and reused from `out` where it holds the same run
     (run_protocol's journal refuses another run's directory, naming what differs)."""
     with _run_dir(out) as folder:
-        summary = run_protocol(request, folder, workers=workers, on_record=on_record, on_start=on_start)
+        summary = run_protocol(
+            request, folder, workers=workers, on_record=on_record, on_start=on_start, backend=backend
+        )
         journal = read_journal(folder / "attempts.jsonl")
     records = [journal[i] for i in sorted(journal) if i < request.attempts]
     return summary, records

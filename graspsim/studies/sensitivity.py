@@ -132,13 +132,16 @@ def run_sensitivity(
     workers: int = 1,
     on_record: Callable[[dict[str, Any]], None] | None = None,
     on_point: PointDone | None = None,
+    backend: Any = None,
 ) -> dict[str, Any]:
-    """Run (or resume) every point into out_dir/<axis>/<value>/, then write sensitivity.json and .png."""
+    """Run (or resume) every point into out_dir/<axis>/<value>/, then write sensitivity.json and .png.
+    backend: where the attempts run (its caller closes it), else a kept-Rig backend of `workers`."""
     from graspsim.protocol.backends import kept_rig_backend
     from graspsim.protocol.runner import run_protocol
 
     out = Path(out_dir)
-    backend = kept_rig_backend(workers)  # every point has the same config: one scene, compiled once
+    own = backend is None
+    backend = kept_rig_backend(workers) if own else backend  # every point has the same config: one scene
     summaries: dict[str, list[tuple[float, dict[str, Any]]]] = {axis: [] for axis in request.points}
     try:
         for axis, value in request.each_point():
@@ -148,7 +151,8 @@ def run_sensitivity(
             if on_point:
                 on_point(axis, value, summary)
     finally:
-        backend.close()
+        if own:
+            backend.close()
     report = sensitivity_report(summaries, request.config, request.attempts, request.seed)
     write_json(out / REPORT_FILE, report)  # whole or not at all (graspsim.atomic), as the plot below
     plot_sensitivity(report, out / PLOT_FILE)

@@ -222,6 +222,7 @@ def run_sweep(
     workers: int = 1,
     on_record: CellRecordFn | None = None,
     on_start: Callable[[list[Cell]], None] | None = None,
+    backend: Any = None,
 ) -> dict[str, Any]:
     """Run (or resume, or grow) every cell into out_dir/CELL/; returns sweep_summary.json's content (also written).
 
@@ -229,7 +230,8 @@ def run_sweep(
     is refused, naming it) and claimed before the first attempt; on_start(cells) is called then.  The sweep
     directory and each cell's run directory are held apart (a cell is a folder below), so the sweep never
     meets its own lock.  on_record(cell, record) is called for every record of every cell, the finished ones of a
-    resumed sweep included, so a progress display counts the whole sweep."""
+    resumed sweep included, so a progress display counts the whole sweep.  backend: where every cell's attempts
+    run (a RayBackend, say; its caller closes it), else a kept-Rig backend of `workers`."""
     from graspsim.protocol.backends import kept_rig_backend
     from graspsim.protocol.runner import run_protocol
 
@@ -240,7 +242,8 @@ def run_sweep(
         claim_sweep(out, request.identity())
         if on_start:
             on_start(cells)
-        backend = kept_rig_backend(workers)  # one for every cell: the Rig kept while cells share a config
+        own = backend is None
+        backend = kept_rig_backend(workers) if own else backend  # one for every cell: Rigs kept while configs match
         summaries = []
         try:
             for cell in cells:
@@ -249,7 +252,8 @@ def run_sweep(
                     run_protocol(request.cell_request(cell), out / cell.folder, on_record=report, backend=backend)
                 )
         finally:
-            backend.close()
+            if own:
+                backend.close()
         summary = sweep_summary(request, cells, summaries)
         write_json(out / SWEEP_SUMMARY_FILE, summary)
     return summary
