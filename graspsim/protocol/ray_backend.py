@@ -87,7 +87,7 @@ class _AttemptActor:
         ray = sys.modules["ray"]
         attempt_module.watch_stages(lambda stage, detail: ray.get(board.note.remote(key, stage, detail)))
 
-    def where(self) -> tuple[str, int]:
+    def where(self) -> tuple[str, str, int]:
         return where_am_i()
 
     def attempt(self, config: Any, policy: PolicyRef, seed: int, index: int) -> Record:
@@ -116,6 +116,7 @@ class RayBackend:
         self._keys = itertools.count()
         self._ray: Any = None
         self.target = 0  # how many actors the current resources hold
+        self.ran = 0  # attempts recorded through this backend
 
     def start(self, request: RunRequest) -> None:
         """Join the cluster and start the actors now, so their start-up runs while the caller still checks the
@@ -172,12 +173,21 @@ class RayBackend:
         for slot in list(self._slots):
             self.drop(slot)
 
-    def where(self) -> list[tuple[str, int]]:
-        """(host, pid) of each actor (the two-node test reads where its attempts ran)."""
+    def where(self) -> list[tuple[str, str, int]]:
+        """(Ray node id, host, pid) of each live actor."""
         return self._ray.get([slot.actor.where.remote() for slot in self._slots]) if self._slots else []
 
     def close(self) -> None:
+        """End the actors (and the Ray connect() started here), noting where the attempts ran."""
         if self._ray is not None:
+            if self._slots and self.ran:
+                places = self.where()
+                print(
+                    f"graspsim: note: Ray: {self.ran} attempts on {len(places)} actors over "
+                    f"{len({node for node, _, _ in places})} node(s) ({', '.join(sorted({h for _, h, _ in places}))})",
+                    file=sys.stderr,
+                    flush=True,
+                )
             self._end_actors()
             self._board = None
             self._options = None
@@ -248,6 +258,7 @@ class _Supervisor:
             slot.watched = None  # it ended normally: this actor is one of the others now
             slot.actor.watch.remote(None)
         self.unattributed = 0
+        self.backend.ran += 1
         yield record
 
     def _died(self, slot: _Slot, error: BaseException) -> Iterator[Record]:

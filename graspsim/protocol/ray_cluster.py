@@ -147,9 +147,10 @@ def start_actor_process(threads: int, cwd: str) -> None:
         os.chdir(cwd)
 
 
-def where_am_i() -> tuple[str, int]:
-    """(host, pid) of this process: an actor's answer to `where`."""
-    return socket.gethostname(), os.getpid()
+def where_am_i() -> tuple[str, str, int]:
+    """(Ray node id, host, pid) of this process: an actor's answer to `where`."""
+    ray = sys.modules["ray"]
+    return ray.get_runtime_context().get_node_id(), socket.gethostname(), os.getpid()
 
 
 def actor_failure(error: BaseException) -> BaseException:
