@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from graspsim.commands.backend_flags import add_backend_flags, ray_settings
 from graspsim.commands.common import checked_policy, writable_out
 from graspsim.commands.flags import (
     add_config_args,
@@ -54,6 +55,7 @@ def register(sub: Any) -> None:
         "--skip", default=None, metavar="A,B", help="sections to leave out: phases, floor, render, workers, machine"
     )
     bench.add_argument("--json", action="store_true", help="print the results as JSON instead of tables")
+    add_backend_flags(bench, "the workers section's attempts (beside the local pool's; --ray-actors: the most)")
     bench.add_argument("--out", default=None, metavar="FILE.json", help="also write the results (JSON) here")
     bench.set_defaults(func=cmd_bench)
 
@@ -64,6 +66,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     from graspsim.studies.bench import BenchRequest, format_bench, parse_skip, run_bench
 
     config = config_from_flags(args)
+    ray = ray_settings(args)
     skip = parse_skip(args.skip)
     out = writable_out(Path(args.out), "--out", folder=False) if args.out else None
     ref = policy_ref(args)
@@ -77,6 +80,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         args.render_repeats,
         skip,
         workers_attempts=args.workers_attempts,
+        ray=ray,
     )
     result = run_bench(request, policy, log=lambda line: print(line, file=sys.stderr, flush=True))
     text = json.dumps(result, indent=1)

@@ -177,8 +177,9 @@ class RayBackend:
         """(Ray node id, host, pid) of each live actor."""
         return self._ray.get([slot.actor.where.remote() for slot in self._slots]) if self._slots else []
 
-    def close(self) -> None:
-        """End the actors (and the Ray connect() started here), noting where the attempts ran."""
+    def close(self, leave: bool = True) -> None:
+        """End the actors, noting where the attempts ran, and with `leave` the connection (and a Ray that
+        connect() started here)."""
         if self._ray is not None:
             if self._slots and self.ran:
                 places = self.where()
@@ -192,7 +193,8 @@ class RayBackend:
             self._board = None
             self._options = None
             self._ray = None
-            disconnect()
+            if leave:
+                disconnect()
 
 
 class _Supervisor:

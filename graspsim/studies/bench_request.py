@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 from graspsim.config import AttemptConfig
 from graspsim.errors import SpecError
@@ -27,6 +28,7 @@ class BenchRequest:
     render_repeats: int = 10
     skip: frozenset[str] = frozenset()
     workers_attempts: int = 100
+    ray: Any = None  # RaySettings: the workers section also times Ray actors, 1, 2, ... workers_max of them
 
     def wants(self, section: str) -> bool:
         return section not in self.skip

@@ -95,11 +95,13 @@ def _worker_lines(w: dict[str, Any]) -> list[str]:
         f"set-up {s['worker_setup_s']:.2f}, rig {s['rig_build_s']:.2f}, policy {s['policy_load_s']:.2f})",
         f"  resident {mb(s['rss_after_build_kb'])} built, {mb(s['rss_after_attempts_kb'])} after {s['attempts']} "
         f"attempts (peak {mb(s['peak_rss_kb'])})",
-        f"{'workers':<9}{'attempts':>9}{'wall s':>8}{'per s':>8}{'steady/s':>9}{'speedup':>8}{'steady':>8}",
+        f"{'backend':<8}{'workers':<9}{'attempts':>9}{'wall s':>8}{'per s':>8}{'steady/s':>9}{'speedup':>8}"
+        f"{'steady':>8}",
     ]
     for t in w["throughput"]:
         lines.append(
-            f"{t['workers']:<9}{t['attempts']:>9}{_cell(t['wall_s'], 8, 2)}{_cell(t['attempts_per_s'], 8, 2)}"
+            f"{t.get('backend', 'local'):<8}{t['workers']:<9}{t['attempts']:>9}{_cell(t['wall_s'], 8, 2)}"
+            f"{_cell(t['attempts_per_s'], 8, 2)}"
             f"{_cell(t['steady_attempts_per_s'], 9, 2)}{_cell(t['speedup'], 8, 2)}{_cell(t['steady_speedup'], 8, 2)}"
         )
     return lines

@@ -101,11 +101,14 @@ def worker_counts(workers_max: int) -> list[int]:
     return sorted({*counts, max(1, workers_max)})
 
 
-def measure_throughput(request: BenchRequest, workers: int, out_dir: Path) -> dict[str, Any]:
+def measure_throughput(
+    request: BenchRequest, workers: int, out_dir: Path, backend: Any = None, connect_s: float | None = None
+) -> dict[str, Any]:
     """`workers_attempts` attempts through run_protocol with `workers` (one: in this process, as `graspsim run`
     does; more: this process and workers - 1 spawned ones), into a fresh run directory.  `steady_attempts_per_s` is the
     rate over the run's second half, once every spawned worker has long started (this process runs attempts
-    while they start up, so the first records do not say when all are running): what a long run gets."""
+    while they start up, so the first records do not say when all are running): what a long run gets.  backend:
+    a RayBackend of `workers` actors (already joined to its cluster, in `connect_s`) instead of the local pool."""
     from graspsim.protocol.request import RunRequest
     from graspsim.protocol.runner import run_protocol
 
@@ -116,12 +119,15 @@ def measure_throughput(request: BenchRequest, workers: int, out_dir: Path) -> di
         out_dir,
         workers=workers,
         on_record=lambda _: arrivals.append(time.perf_counter()),
+        backend=backend,
     )
     wall_s = time.perf_counter() - start
     later = arrivals[len(arrivals) // 2 :]
     steady = (len(later) - 1) / (later[-1] - later[0]) if len(later) > 1 and later[-1] > later[0] else None
     return {
+        "backend": "local" if backend is None else "ray",
         "workers": workers,
+        **({} if connect_s is None else {"connect_s": round(connect_s, 3)}),
         "attempts": len(arrivals),
         "wall_s": round(wall_s, 3),
         "attempts_per_s": round(len(arrivals) / wall_s, 3),
@@ -135,12 +141,38 @@ def measure_workers(request: BenchRequest) -> dict[str, Any]:
     start = measure_worker_start(request)
     with tempfile.TemporaryDirectory(prefix="graspsim-bench-") as tmp:
         runs = [measure_throughput(request, n, Path(tmp) / f"workers-{n}") for n in worker_counts(request.workers_max)]
+        if request.ray is not None:
+            runs += _ray_throughput(request, Path(tmp))
     one = runs[0]
-    for run in runs:  # each count's rate over one worker's
+    for run in runs:  # each count's rate over the local pool's one worker
         for key, ratio in (("attempts_per_s", "speedup"), ("steady_attempts_per_s", "steady_speedup")):
             mine, base = run[key], one[key]
             run[ratio] = round(mine / base, 3) if mine and base else None
     return {"start": start, "throughput": runs}
+
+
+def _ray_throughput(request: BenchRequest, tmp: Path) -> list[dict[str, Any]]:
+    """The throughput runs again on Ray actors, 1, 2, ... of them (at most --ray-actors, else workers_max),
+    each a fresh set of actors; joining the cluster (or starting Ray here) timed once, apart."""
+    import dataclasses
+
+    from graspsim.protocol.ray_backend import RayBackend
+    from graspsim.protocol.ray_cluster import connect, disconnect
+
+    started = time.perf_counter()
+    connect(request.ray)
+    connect_s = time.perf_counter() - started
+    runs = []
+    try:
+        for n in worker_counts(request.ray.actors or request.workers_max):
+            backend = RayBackend(dataclasses.replace(request.ray, actors=n))
+            try:
+                runs.append(measure_throughput(request, n, tmp / f"ray-{n}", backend, connect_s))
+            finally:
+                backend.close(leave=False)  # its actors; the cluster stays joined for the next count
+    finally:
+        disconnect()
+    return runs
 
 
 __all__ = ["measure_throughput", "measure_worker_start", "measure_workers", "resident_kb", "worker_counts"]
