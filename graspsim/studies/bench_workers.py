@@ -113,7 +113,7 @@ def measure_throughput(
     from graspsim.protocol.runner import run_protocol
 
     arrivals: list[float] = []
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.process_time()
     run_protocol(
         RunRequest(request.config, request.policy, request.workers_attempts, request.seed),
         out_dir,
@@ -121,13 +121,15 @@ def measure_throughput(
         on_record=lambda _: arrivals.append(time.perf_counter()),
         backend=backend,
     )
-    wall_s = time.perf_counter() - start
+    wall_s, driver_cpu_s = time.perf_counter() - start, time.process_time() - cpu_start
     later = arrivals[len(arrivals) // 2 :]
     steady = (len(later) - 1) / (later[-1] - later[0]) if len(later) > 1 and later[-1] > later[0] else None
     return {
         "backend": "local" if backend is None else "ray",
         "workers": workers,
         **({} if connect_s is None else {"connect_s": round(connect_s, 3)}),
+        # this process's CPU per attempt: on Ray the driver's whole share (probe, journal, scheduling)
+        "driver_cpu_ms_per_attempt": round(1000 * driver_cpu_s / max(1, len(arrivals)), 2),
         "attempts": len(arrivals),
         "wall_s": round(wall_s, 3),
         "attempts_per_s": round(len(arrivals) / wall_s, 3),

@@ -11,6 +11,7 @@ from types import SimpleNamespace
 from typing import Any
 
 from graspsim.config import AttemptConfig
+from graspsim.errors import PolicyError
 from graspsim.policy import PolicyRef, load_policy
 from graspsim.registry import PolicyEntry, registered_policies
 from graspsim.sensors.observation import Observation
@@ -24,9 +25,14 @@ def bench_observation() -> Observation:
 
 
 def policy_to_time(entry: PolicyEntry, trained: bool) -> Any:
-    """The policy to time: the real one where it can load, else the network's pipeline on initial weights."""
+    """The policy to time: the real one where it can load, else the network's pipeline on initial weights (a
+    checkpoint that lacks a part, as DrGNet's lacks its segmenter, is timed so too)."""
     if trained or not entry.needs_checkpoint:
-        return load_policy(PolicyRef(entry.name))
+        try:
+            return load_policy(PolicyRef(entry.name))
+        except PolicyError:
+            if entry.untrained_factory is None:
+                raise
     policy = entry.untrained(seed=0)
     if getattr(policy, "segmenter", None) is None:
         return policy
