@@ -24,6 +24,7 @@ from graspsim.commands import evaluate as evaluate_command
 from graspsim.commands import objects as objects_command
 from graspsim.commands import run as run_command
 from graspsim.commands import train as train_command
+from graspsim.commands.backend_flags import memory_mb_arg
 from graspsim.commands.compare import difference_arg
 from graspsim.commands.dataset import AGREEMENT_INTERRUPTED as AGREEMENT_HINT
 from graspsim.commands.evaluate import INTERRUPTED_HINT as EVALUATE_HINT
@@ -82,6 +83,7 @@ TEXT_CASES: dict[str, tuple[str, ...]] = {
     "--protocol": ("/nowhere/protocol.toml",),
     "--perturb-set": ("fog", "gaussian_noise=abc", "gaussian_noise=9", ","),
     "--baseline": ("/nowhere/baseline.json", "a_file"),  # a_file: not JSON
+    "--ray-address": ("127.0.0.1:1",),  # under the default --backend local: refused, not ignored
 }
 # out-of-range numbers for float config flags (a float that parses but that the config refuses)
 FLOAT_CASES: dict[str, tuple[str, ...]] = {
@@ -98,6 +100,7 @@ FLOAT_CASES: dict[str, tuple[str, ...]] = {
 # bad values by the flag's argparse type
 TYPE_CASES: dict[object, tuple[str, ...]] = {
     count_arg: ("abc", "0", "-2", "1.5"),
+    memory_mb_arg: ("abc", "0", "-5", "2.5"),
     attempt_count_arg: ("abc", "0", "-2", "1.5", "1000000000"),  # 10^9: more than a million attempts
     attempt_index_arg: ("abc", "-1", "2.5", "1000000"),  # no run holds attempt 10^6
     worker_count_arg: ("abc", "0", "-2", "1.5", "100000"),  # past 4 per core on any machine

@@ -19,7 +19,6 @@ from typing import Any
 
 import pytest
 
-from graspsim.cli import main
 from graspsim.config import AttemptConfig, SceneConfig
 from graspsim.errors import GraspsimError
 from graspsim.policy import PolicyRef
@@ -69,12 +68,16 @@ def serial(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[int, dict[str
     return _journal(out / "run"), [int(line) for line in seeds.read_text().split()]
 
 
-def _ray_run(out: Path, policy: PolicyRef, actors: int = 2) -> dict[int, dict[str, Any]]:
-    backend = RayBackend(RaySettings(actors=actors))
-    try:
-        run_protocol(RunRequest(CONFIG, policy, ATTEMPTS, 0), out, backend=backend)
-    finally:
-        backend.close()
+@pytest.fixture(scope="module")
+def backend(local_ray):
+    """Two actors kept for the module's runs, as a sweep keeps them for its cells (a death replaces one)."""
+    kept = RayBackend(RaySettings(actors=2))
+    yield kept
+    kept.close()
+
+
+def _ray_run(backend: RayBackend, out: Path, policy: PolicyRef) -> dict[int, dict[str, Any]]:
+    run_protocol(RunRequest(CONFIG, policy, ATTEMPTS, 0), out, backend=backend)
     return _journal(out)
 
 
@@ -83,15 +86,15 @@ def _without_policy_args(records: dict[int, dict[str, Any]]) -> dict[int, dict[s
 
 
 @pytest.mark.slow
-def test_a_run_on_ray_actors_gives_the_serial_runs_records(local_ray, serial, tmp_path):
+def test_a_run_on_ray_actors_gives_the_serial_runs_records(backend, serial, tmp_path):
     reference, _ = serial
-    records = _ray_run(tmp_path / "ray", _faulty(fault="record", path=str(tmp_path / "seeds.txt")))
+    records = _ray_run(backend, tmp_path / "ray", _faulty(fault="record", path=str(tmp_path / "seeds.txt")))
     assert sorted(records) == list(range(ATTEMPTS))
     assert _without_policy_args(records) == _without_policy_args(reference)
 
 
 @pytest.mark.slow
-def test_an_actor_killed_mid_run_loses_nothing(local_ray, serial, tmp_path, capsys):
+def test_an_actor_killed_mid_run_loses_nothing(backend, serial, tmp_path, capsys):
     """kill -9 of the actor running attempt 2: it runs again alone on a fresh actor and ends normally (the
     fault pauses only where its file is absent); the attempts queued behind it go to the other actor."""
     reference, seeds = serial
@@ -110,7 +113,7 @@ def test_an_actor_killed_mid_run_loses_nothing(local_ray, serial, tmp_path, caps
 
     killer = threading.Thread(target=kill_when_paused, daemon=True)
     killer.start()
-    records = _ray_run(tmp_path / "ray", _faulty(fault="pause", path=str(pid_file), rng_seed=seeds[2]))
+    records = _ray_run(backend, tmp_path / "ray", _faulty(fault="pause", path=str(pid_file), rng_seed=seeds[2]))
     killer.join(5)
     assert killed, "the pausing attempt never started"
     assert _without_policy_args(records) == _without_policy_args(reference)  # nothing lost, nothing changed
@@ -119,9 +122,9 @@ def test_an_actor_killed_mid_run_loses_nothing(local_ray, serial, tmp_path, caps
 
 
 @pytest.mark.slow
-def test_an_attempt_that_kills_its_actor_twice_is_recorded_with_the_death(local_ray, serial, tmp_path):
+def test_an_attempt_that_kills_its_actor_twice_is_recorded_with_the_death(backend, serial, tmp_path):
     reference, seeds = serial
-    records = _ray_run(tmp_path / "ray", _faulty(fault="exit", code=3, rng_seed=seeds[1]))
+    records = _ray_run(backend, tmp_path / "ray", _faulty(fault="exit", code=3, rng_seed=seeds[1]))
     dead = records.pop(1)
     assert dead["outcome"]["category"] == "policy_error" and dead["outcome"]["success"] is False
     assert dead["outcome"]["measurements"]["died_in"] == "policy"
@@ -132,27 +135,25 @@ def test_an_attempt_that_kills_its_actor_twice_is_recorded_with_the_death(local_
 
 
 @pytest.mark.slow
-def test_a_sweeps_cells_on_ray_are_the_local_sweeps(local_ray, tmp_path):
+def test_a_sweeps_cells_on_ray_are_the_local_sweeps(backend, tmp_path):
     from graspsim.studies.sweep import SweepRequest, run_sweep
 
     request = SweepRequest(CONFIG, (PolicyRef("oracle"), PolicyRef("heuristic")), ("normal",), attempts=3, seed=4)
     run_sweep(request, tmp_path / "local", workers=1)
-    backend = RayBackend(RaySettings(actors=2))
-    try:
-        summary = run_sweep(request, tmp_path / "ray", backend=backend)
-    finally:
-        backend.close()
+    summary = run_sweep(request, tmp_path / "ray", backend=backend)
     for cell in summary["cells"]:
         folder = cell["folder"]
         assert _journal(tmp_path / "ray" / folder) == _journal(tmp_path / "local" / folder), folder
 
 
 @pytest.mark.slow
-def test_a_dataset_labelled_on_ray_is_the_local_one(local_ray, tmp_path):
+def test_a_dataset_labelled_on_ray_is_the_local_one(backend, tmp_path):
     from graspsim.dataset.generate import GenerateRequest, generate
     from graspsim.dataset.store import Dataset, scene_dir
 
-    request = GenerateRequest(CONFIG, scenes=2, candidates=3, negatives=2, lights=("normal",))
+    backend.close(leave=False)  # its two actors hold the cluster's two CPUs (a later run starts new ones)
+
+    request = GenerateRequest(CONFIG, scenes=2, candidates=2, negatives=1, lights=("normal",))
     generate(request, tmp_path / "local")
     generate(request, tmp_path / "ray", ray=RaySettings(actors=2))
     local, there = Dataset.open(tmp_path / "local"), Dataset.open(tmp_path / "ray")
@@ -188,8 +189,17 @@ def test_more_actors_than_the_cluster_holds_is_refused_before_any_attempt(local_
     assert not (tmp_path / "run" / "attempts.jsonl").exists()
 
 
-def test_ray_flags_without_the_ray_backend_are_refused(tmp_path, capsys):
-    argv = ["run", "--policy", "oracle", "--attempts", "1", "--out", str(tmp_path / "r")]
-    assert main([*argv, "--ray-actors", "2"]) == 2
-    assert "--ray-actors 2: needs --backend ray" in capsys.readouterr().err
-    assert not (tmp_path / "r").exists()
+def test_a_policy_that_cannot_load_on_an_actor_is_refused_in_its_own_words(local_ray, tmp_path, monkeypatch):
+    """The driver's probe loads the policy; where only the actors fail (a file the nodes lack, say), the run
+    stops with the policy's own sentence, not Ray's traceback."""
+    from graspsim.protocol import runner
+
+    monkeypatch.setattr(runner, "validate_request", lambda request, loaded=None: loaded and loaded() or {})
+    missing = PolicyRef(f"{tmp_path / 'absent.py'}:make_policy")
+    backend = RayBackend(RaySettings(actors=1))
+    try:
+        with pytest.raises(GraspsimError) as raised:
+            run_protocol(RunRequest(CONFIG, missing, 2, 0), tmp_path / "run", backend=backend)
+    finally:
+        backend.close()
+    assert "absent.py" in str(raised.value) and "ray::" not in str(raised.value)

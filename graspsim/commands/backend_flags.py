@@ -49,7 +49,7 @@ def add_backend_flags(parser: argparse.ArgumentParser, what: str = "attempts") -
         type=count_arg,
         default=None,
         metavar="N",
-        help="actors, each keeping a scene and the policy (default: as many as the cluster's CPUs hold)",
+        help="actors, each keeping a scene and the policy (default: as many as the cluster's free CPUs hold)",
     )
     group.add_argument(
         "--ray-cpus",

@@ -114,21 +114,17 @@ def actor_options(settings: RaySettings, resources: Mapping[str, float], memory_
 
 
 def actor_count(ray: Any, settings: RaySettings, options: Mapping[str, Any], tasks: int | None) -> int:
-    """How many actors: settings.actors, else as many as the cluster's CPUs (and GPUs) hold; never more than
-    the tasks, and never more than fit (an actor that fits nowhere would wait for ever)."""
+    """How many actors: settings.actors, else as many as the cluster's free CPUs (and GPUs) hold, or its whole
+    share where others' actors hold them all now; never more than the tasks, and never more than the whole
+    cluster holds (an actor that fits nowhere would wait for ever)."""
     total = ray.cluster_resources()
-    fits = []
-    for key, name in (("num_cpus", "CPU"), ("num_gpus", "GPU")):
-        share = float(options.get(key) or 0)
-        if share > 0:
-            fits.append(int(total.get(name, 0) // share))
-    most = min(fits) if fits else int(total.get("CPU", 1))
+    most, free = _fitting(total, options), _fitting(ray.available_resources(), options)
     if most < 1:
         raise GraspsimError(
             f"the Ray cluster has {total.get('CPU', 0):g} CPUs and {total.get('GPU', 0):g} GPUs: not enough for one "
             f"actor of {options.get('num_cpus'):g} CPUs and {options.get('num_gpus'):g} GPUs (--ray-cpus, --ray-gpus)"
         )
-    wanted = settings.actors or most
+    wanted = settings.actors or (free if free >= 1 else most)
     if wanted > most:
         raise GraspsimError(
             f"--ray-actors {wanted}: the Ray cluster holds {most} actors of {options.get('num_cpus'):g} CPUs and "
@@ -136,6 +132,16 @@ def actor_count(ray: Any, settings: RaySettings, options: Mapping[str, Any], tas
             "ask for fewer, or add nodes"
         )
     return max(1, min(wanted, tasks)) if tasks else max(1, wanted)
+
+
+def _fitting(resources: Mapping[str, float], options: Mapping[str, Any]) -> int:
+    """How many actors of `options`' share `resources` hold."""
+    fits = []
+    for key, name in (("num_cpus", "CPU"), ("num_gpus", "GPU")):
+        share = float(options.get(key) or 0)
+        if share > 0:
+            fits.append(int(resources.get(name, 0) // share))
+    return min(fits) if fits else int(resources.get("CPU", 1))
 
 
 def start_actor_process(threads: int, cwd: str) -> None:
@@ -156,6 +162,9 @@ def where_am_i() -> tuple[str, str, int]:
 def actor_failure(error: BaseException) -> BaseException:
     """A task that failed without its actor's death: graspsim's own errors and an interrupt as they are, anything
     else as one sentence."""
+    cause = getattr(error, "cause", None)  # Ray's RayTaskError wraps the task's own exception
+    if isinstance(cause, BaseException):
+        error = cause
     if isinstance(error, (GraspsimError, KeyboardInterrupt)):
         return error
     return WorkerError(f"a Ray actor failed outside any attempt ({type(error).__name__}: {error})")
