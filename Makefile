@@ -27,9 +27,11 @@ install: $(STAMP)
 run: $(STAMP)
 	$(BIN)/graspsim run --policy ggcnn --robot ec66 --objects household30 --attempts 200 --seed 0 --workers 2 --out runs/default
 
+# two test processes (pytest-xdist), each test file whole in one of them (its module fixtures built once): the
+# pool and Ray tests each want two cores' worth, and two processes are what CI's two cores hold
 test: $(STAMP)
 	$(BIN)/ruff check graspsim graspsim_policies tests experiments
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 # after an upgrade meant to move the numbers: write the installed versions as the new constraints
 constraints: $(STAMP)

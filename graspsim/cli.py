@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import difflib
+import shlex
 import sys
 from collections.abc import Sequence
 
@@ -89,6 +90,8 @@ def _one_line(exc: BaseException) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     """The command; argparse mistakes exit 2 (SystemExit), graspsim's errors return 2, anything else 1."""
     args = parse_args(build_parser(), argv)
+    if getattr(args, "command_line", None) is None:  # what a dataset's manifest and a training run record
+        args.command_line = shlex.join(["graspsim", *(sys.argv[1:] if argv is None else argv)])
     debug = bool(getattr(args, "debug", False))
     try:
         return int(args.func(args))

@@ -53,7 +53,8 @@ def _faulty(**args: Any) -> PolicyRef:
 
 @pytest.fixture(scope="module")
 def local_ray():
-    ray.init(num_cpus=2, include_dashboard=False, logging_level="warning", log_to_driver=False)
+    # "local": a Ray of its own, never a cluster another test (or a user) started on this machine
+    ray.init(address="local", num_cpus=2, include_dashboard=False, logging_level="warning", log_to_driver=False)
     yield
     ray.shutdown()
 

@@ -4,8 +4,6 @@ floating gripper's label is the arm's verdict)."""
 from __future__ import annotations
 
 import argparse
-import shlex
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -137,7 +135,7 @@ def cmd_generate(args: argparse.Namespace) -> int:
         candidates=args.candidates,
         negatives=args.negatives,
         test_fraction=args.test_fraction,
-        command=shlex.join(["graspsim", *sys.argv[1:]]),
+        command=args.command_line,
     )
     _open_output(out, request)  # generate() opens it again, finding the same manifest
     with progress_bar(args.scenes, args.quiet, "scene") as bar:
