@@ -115,6 +115,7 @@ class RayBackend:
         self._board: Any = None
         self._keys = itertools.count()
         self._ray: Any = None
+        self._classes: tuple[Any, Any] | None = None  # the actor classes, made remote once per connection
         self.target = 0  # how many actors the current resources hold
         self.ran = 0  # attempts recorded through this backend
 
@@ -150,13 +151,16 @@ class RayBackend:
     def new_slot(self, watched: int | None = None) -> _Slot:
         ray, options = self._ray, dict(self._options or {})
         key = next(self._keys)
+        if self._classes is None:
+            self._classes = (ray.remote(_AttemptActor), ray.remote(_StageBoard))
+        attempt_actor, stage_board = self._classes
         board = None
         if watched is not None:
             if self._board is None:
-                self._board = ray.remote(_StageBoard).options(num_cpus=0).remote()
+                self._board = stage_board.options(num_cpus=0).remote()
             board = self._board
         threads = max(1, int(options.get("num_cpus", 1)))
-        actor = ray.remote(_AttemptActor).options(**options).remote(threads, os.getcwd(), board, key)
+        actor = attempt_actor.options(**options).remote(threads, os.getcwd(), board, key)
         slot = _Slot(actor, key, watched=(watched, time.perf_counter()) if watched is not None else None)
         self._slots.append(slot)
         return slot
@@ -191,6 +195,7 @@ class RayBackend:
                 )
             self._end_actors()
             self._board = None
+            self._classes = None
             self._options = None
             self._ray = None
             if leave:
