@@ -29,6 +29,8 @@ __version__ = "0.1.0"
 # `import graspsim` stays light.  public name -> the module that defines it.
 _LAZY_EXPORTS = {
     "Rig": "graspsim.protocol.rig",
+    "RunResult": "graspsim.api",
+    "run": "graspsim.api",
     "RunRequest": "graspsim.protocol.request",
     "run_attempt": "graspsim.protocol.attempt",
     "run_protocol": "graspsim.protocol.runner",
@@ -44,8 +46,10 @@ __all__ = [
     "PolicyEntry",
     "Rig",
     "RunRequest",
+    "RunResult",
     "TrainingRecipe",
     "__version__",
+    "run",
     "run_attempt",
     "run_protocol",
 ]

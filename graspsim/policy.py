@@ -29,7 +29,7 @@ import sys
 import warnings
 import zipfile
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from types import ModuleType
 from typing import Any, Protocol
@@ -50,10 +50,13 @@ class Policy(Protocol):
 
 @dataclass(frozen=True)
 class PolicyRef:
-    """What the user asked for: picklable, so every worker process loads its own copy."""
+    """What the user asked for: picklable, so every worker process loads its own copy.  `instance`: a policy
+    object already built in this process (graspsim.api.run's), which load_policy returns as it is; it runs in
+    this process only, and a run records `spec` for it, so equality and identity ignore it."""
 
     spec: str
     args: tuple[tuple[str, Any], ...] = ()
+    instance: Any = field(default=None, compare=False, repr=False)
 
     @property
     def kwargs(self) -> dict[str, Any]:
@@ -240,6 +243,8 @@ def _call_factory(
 
 def load_policy(ref: PolicyRef) -> Policy:
     """Build the policy, or raise PolicyError naming what failed (before any attempt runs)."""
+    if ref.instance is not None:
+        return ref.instance
     name = Path(ref.spec).name
     if ref.spec.endswith(NETWORK_SUFFIXES) and ":" not in name:
         return load_network_file(ref.spec, **ref.kwargs)
