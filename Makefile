@@ -19,7 +19,7 @@ $(BIN)/python:
 $(STAMP): $(BIN)/python pyproject.toml $(CONSTRAINTS)
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet -c $(CONSTRAINTS) torch==2.13.0
-	$(BIN)/pip install --quiet -c $(CONSTRAINTS) -e ".[dev,ray]"
+	$(BIN)/pip install --quiet -c $(CONSTRAINTS) -e ".[dev,ray,onnx,gym,tensorboard]"
 	touch $(STAMP)
 
 install: $(STAMP)

@@ -131,6 +131,7 @@ COMMAND_CASES: dict[tuple[str, str], tuple[str, ...]] = {
     ("train", "--rotation-deg"): ("200",),
     ("train", "--out"): ("a_file",),
     ("train", "--checkpoint"): ("a_file/ggcnn.pt", "a_dir"),
+    ("train", "--tensorboard"): ("a_file", "a_file/events"),
     ("evaluate", "--lights"): ("A",),
     ("evaluate", "--out"): ("a_file/evaluate.json", "a_dir"),
     ("sweep", "--out"): ("a_file",),

@@ -147,6 +147,13 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--max-steps", type=count_arg, default=None, metavar="N", help="stop (saved, resumable) after N steps"
     )
+    p.add_argument(
+        "--tensorboard",
+        default=None,
+        metavar="DIR",
+        help="also log losses, learning rate, validation and predicted maps to TensorBoard in this folder"
+        " (pip install 'graspsim[tensorboard]'); --resume appends to it",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_train, interrupted_hint=INTERRUPTED_HINT)
 
@@ -191,6 +198,7 @@ def settings_from(args: argparse.Namespace, command: str) -> Any:
         progress=not args.quiet,
         stop_after_steps=args.max_steps,
         focus=args.focus,
+        tensorboard=Path(args.tensorboard) if args.tensorboard else None,
     )
 
 
@@ -234,6 +242,10 @@ def _check_run_folder(settings: Any) -> None:
         )
     if settings.checkpoint is not None:
         writable_file(settings.checkpoint, "--checkpoint")
+    if settings.tensorboard is not None:
+        from graspsim.training.tensorboard_log import check_tensorboard
+
+        check_tensorboard(writable_out(settings.tensorboard, "--tensorboard", folder=True), settings.resume)
 
 
 def check_settings(settings: Any) -> None:

@@ -41,6 +41,7 @@ class TrainSettings:
     progress: bool = True
     stop_after_steps: int | None = None
     focus: float = 0.5  # training windows of this share of the input side around the object (1: the whole crop)
+    tensorboard: Path | None = None  # also log to TensorBoard here (training.tensorboard_log); None: loss.csv only
 
 
 def manifest_sha256(root: Path) -> str:

@@ -18,7 +18,8 @@ manifest or the policy differ from the run's: the weights would go on learning s
 
 This module is the loop, composing one module per job: training.settings (TrainSettings), training.data (the
 splits and sample sources), training.checkpoints (last.pt: saving, resuming, a finished stage read back),
-training.log (loss.csv and loss.png), training.interrupt (Ctrl-C).
+training.log (loss.csv and loss.png), training.tensorboard_log (--tensorboard's events), training.interrupt
+(Ctrl-C).
 """
 
 from __future__ import annotations
@@ -57,6 +58,7 @@ from graspsim.training.interrupt import InterruptRequest
 from graspsim.training.log import LossLog, last_epoch_loss, plot_losses
 from graspsim.training.samples import steps_per_epoch, training_batch, validation_batches
 from graspsim.training.settings import TrainSettings, manifest_sha256
+from graspsim.training.tensorboard_log import open_tensorboard
 
 SHIP_LIMIT_BYTES = codec.SHIP_LIMIT_BYTES  # a shipped checkpoint stays under 10 MB (graspsim.checkpoint's codecs)
 
@@ -91,6 +93,7 @@ class TrainingRun:
         tell_steps_per_epoch(self.optimiser, self.steps)
         self.progress = Progress()
         self.log: LossLog | None = None
+        self.board: Any = None  # training.tensorboard_log.TensorBoardLog with --tensorboard
         self.interrupt = InterruptRequest()
 
     def identity(self) -> dict[str, Any]:
@@ -227,6 +230,8 @@ class TrainingRun:
             p.data_ms_per_sample.append(1000.0 * (made - start) / len(batch["light"]))
             p.cpu_ms_per_sample.append(1000.0 * (time.process_time() - cpu_start) / len(batch["light"]))
             self.log.add("train", p.epoch, p.global_step, losses, p.seconds)
+            if self.board is not None:
+                self.board.step(p.global_step, losses, self.optimiser)
             bar.update(1)
             bar.set_postfix(loss=f"{losses['loss']:.4g}", ms_per_sample=f"{p.step_ms_per_sample[-1]:.0f}")
             if time.monotonic() - self._last_save >= s.save_every_s:
@@ -246,6 +251,8 @@ class TrainingRun:
         p.step_in_epoch = 0
         self.save_resume()
         self._last_save = time.monotonic()
+        if self.board is not None:  # after the save: a resume never redoes an epoch end it logged
+            self.board.end_epoch(self, p.epoch - 1, p.global_step, validation, self.settings.device)
         title = (
             f"{self.name}: {len(self.train)} scenes, batch {self.batch_size}, lights {','.join(self.settings.lights)}"
         )
@@ -266,6 +273,9 @@ class TrainingRun:
                 "holds a run (last.pt): add --resume or choose another --out",
             )
         self.log = LossLog(self.run_dir / "loss.csv", self.progress.global_step if s.resume else None)
+        self.board = open_tensorboard(
+            s.tensorboard, s.out, self.run_dir, self.progress.global_step if s.resume else None
+        )
         self._last_save = time.monotonic()
         validation = None
         total = s.epochs * self.steps
@@ -280,6 +290,8 @@ class TrainingRun:
                 finished = self.progress.epoch >= s.epochs
             finally:
                 bar.close()
+                if self.board is not None:
+                    self.board.close()
         if self.interrupt.requested:
             raise KeyboardInterrupt(f"saved {self.run_dir / 'last.pt'} at step {self.progress.global_step}")
         summary = {**self.summary(validation), "finished": finished}
