@@ -542,3 +542,20 @@ def test_angle_and_width_count_only_where_a_grasp_is_labelled() -> None:
     assert loss_with(3, slice(2, 4), "grasp")["width"] != base["width"]  # inside: learnt
     assert loss_with(0, slice(5, 8), "grasp")["q"] != base["q"]  # Q everywhere
     assert loss_with(3, slice(5, 8), "everywhere")["width"] != base["width"]
+
+
+def test_a_resume_from_a_save_before_the_epochs_end_drops_that_epochs_validation_row(tmp_path):
+    """Saved at an epoch's last step before its end (the save timer, Ctrl-C), killed after the validation
+    row: the resume runs that validation again, so the old row goes; after an epoch-end save it stays."""
+    from graspsim.training.log import LossLog
+
+    path = tmp_path / "loss.csv"
+    log = LossLog(path, None)
+    for step in (1, 2):
+        log.add("train", 0, step, {"loss": 1.0 / step}, 0.1)
+    log.add("validation", 0, 2, {"loss": 0.7}, 0.2)
+    log.add("train", 1, 3, {"loss": 0.3}, 0.3)
+    text = path.read_text()
+    assert [r["split"] for r in LossLog(path, 2, epoch_ended=False).rows] == ["train", "train"]
+    path.write_text(text)
+    assert [r["split"] for r in LossLog(path, 2, epoch_ended=True).rows] == ["train", "train", "validation"]

@@ -18,9 +18,10 @@ from graspsim.atomic import replacing, write_failed
 
 
 class LossLog:
-    """loss.csv, kept in memory as well for the plot; a resumed run drops the rows after its last save."""
+    """loss.csv, kept in memory as well for the plot; a resumed run drops the rows after its last save, and a
+    validation row at the saved step where that save came before the epoch's end (its validation runs again)."""
 
-    def __init__(self, path: Path, keep_until_step: int | None) -> None:
+    def __init__(self, path: Path, keep_until_step: int | None, epoch_ended: bool = True) -> None:
         self.path = path
         self.rows: list[dict[str, Any]] = []
         self.fields: list[str] | None = None
@@ -28,7 +29,12 @@ class LossLog:
             with path.open(newline="") as f:
                 reader = csv.DictReader(f)
                 self.fields = list(reader.fieldnames or [])
-                self.rows = [r for r in reader if int(r["step"]) <= keep_until_step]
+                self.rows = [
+                    r
+                    for r in reader
+                    if int(r["step"]) < keep_until_step
+                    or (int(r["step"]) == keep_until_step and (epoch_ended or r["split"] != "validation"))
+                ]
             self._rewrite()
         elif path.exists():
             path.unlink()

@@ -272,7 +272,11 @@ class TrainingRun:
                 str(self.run_dir),
                 "holds a run (last.pt): add --resume or choose another --out",
             )
-        self.log = LossLog(self.run_dir / "loss.csv", self.progress.global_step if s.resume else None)
+        self.log = LossLog(
+            self.run_dir / "loss.csv",
+            self.progress.global_step if s.resume else None,
+            epoch_ended=self.progress.step_in_epoch == 0,  # else the epoch's validation runs again on resume
+        )
         self.board = open_tensorboard(
             s.tensorboard, s.out, self.run_dir, self.progress.global_step if s.resume else None
         )
