@@ -140,7 +140,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ),
     ("report", ("graspsim.report",)),
     ("protocol", ("graspsim.protocol",)),
-    ("studies", ("graspsim.studies", "graspsim.dataset", "graspsim.training", "graspsim.api")),
+    ("studies", ("graspsim.studies", "graspsim.dataset", "graspsim.training", "graspsim.api", "graspsim.gym_env")),
     ("commands", ("graspsim.commands", "graspsim.cli", "graspsim.__main__", "graspsim.pytest_plugin")),
 )
 MAX_MODULE_LINES = 500
