@@ -5,15 +5,13 @@ Optional attributes: `name`, `needs` (a set of what the observation must carry b
 {"mask"} or {"ground_truth"}) and `input_size`.  `--policy` takes a registered name (graspsim.registry:
 graspsim's built-ins and any installed package's, through the `graspsim.policies` entry points),
 `module:factory`, `path/to/file.py:factory` (the factory is called with the `--policy-arg key=value` pairs), or
-a map network file: TorchScript `path/model.pt` or a `torch.export` program `path/model.pt2`.
+a map network file: TorchScript `model.pt`, a `torch.export` program `model.pt2` or ONNX `model.onnx`.
 
 A network file says how it is fed (graspsim.feeding: input kind, side, channel order, angle convention, width unit,
 depth kind, hole filling, normalisation, crop, training scale, or a `profile` bundling a reference pipeline's) in,
-first to last: `--policy-arg` keys, a
-`graspsim.json` extra file inside it (`torch.jit.save(..., _extra_files=...)`, `torch.export.save(...,
-extra_files=...)`), a JSON sidecar `model.pt2.json` beside it, the `graspsim_*` attributes of a scripted module,
-and the input shape a `.pt2` program was exported with.  The first that says a thing wins; a `.pt2` program's
-own input shape is checked against what is declared.
+first to last: `--policy-arg` keys, a `graspsim.json` inside it (`torch.jit.save(..., _extra_files=...)`,
+`torch.export.save(..., extra_files=...)`; an ONNX file's metadata_props `graspsim_feed`), a sidecar `model.pt2.json`,
+a scripted module's `graspsim_*` attributes, the input shape of a `.pt2` program or ONNX graph: the first wins.
 """
 
 from __future__ import annotations
@@ -38,6 +36,7 @@ from graspsim.errors import PolicyError, is_control_character
 from graspsim.feeding import FEED_KEYS as FEEDING_KEYS
 from graspsim.feeding import PROFILE_KEY, FeedError, feed_from
 from graspsim.grasp import GraspPrediction
+from graspsim.onnx_network import NO_FEED, embedded_feed_place, read_onnx
 from graspsim.registry import registered_policies
 from graspsim.sensors.observation import Observation
 
@@ -77,7 +76,7 @@ def policy_slug(ref: PolicyRef) -> str:
     elif where:
         name = factory
     else:
-        name = Path(factory).stem if factory.endswith((".pt", ".pt2", ".pth", ".ts")) else factory
+        name = Path(factory).stem if factory.endswith((".pt", ".pt2", ".pth", ".ts", ".onnx")) else factory
     return slug("+".join([name, *(f"{key}={value}" for key, value in ref.args)]))
 
 
@@ -256,7 +255,7 @@ def load_policy(ref: PolicyRef) -> Policy:
     else:
         raise PolicyError(
             f"--policy {ref.spec!r}: not a registered policy ({', '.join(registered_policies()) or 'none'}),"
-            " nor module:factory, nor file.py:factory, nor a network file (.pt TorchScript, .pt2 torch.export)"
+            " nor module:factory, nor file.py:factory, nor a network file (.pt TorchScript, .pt2 torch.export, .onnx)"
         )
     if not callable(getattr(policy, "predict", None)):
         raise PolicyError(
@@ -295,7 +294,7 @@ def policy_needs(policy: object) -> frozenset[str]:
 
 TORCHSCRIPT_SUFFIXES = (".pt", ".pth", ".ts", ".torchscript")
 EXPORT_SUFFIXES = (".pt2",)
-NETWORK_SUFFIXES = TORCHSCRIPT_SUFFIXES + EXPORT_SUFFIXES
+NETWORK_SUFFIXES = TORCHSCRIPT_SUFFIXES + EXPORT_SUFFIXES + (".onnx",)  # ONNX: graspsim.onnx_network
 # what graspsim.json, a sidecar or the attributes may declare: every convention of the feed (graspsim.feeding)
 # and a profile that supplies the ones not declared
 FEED_KEYS = (*FEEDING_KEYS, PROFILE_KEY)
@@ -341,10 +340,7 @@ def _program_input_shape(program: Any, spec: str) -> tuple[int | None, ...]:
     if len(names) != 1:
         raise PolicyError(f"--policy {spec!r}: forward must take one tensor x; the exported program takes {names}")
     node = next(n for n in program.graph.nodes if n.op == "placeholder" and n.name == names[0])
-    value = node.meta.get("val")
-    shape = getattr(value, "shape", None)
-    if shape is None:
-        return ()
+    shape = getattr(node.meta.get("val"), "shape", None) or ()  # no recorded value: no shape to check
     return tuple(d if isinstance(d, int) else None for d in shape)
 
 
@@ -352,10 +348,12 @@ def _read_network_file(path: Path, spec: str) -> tuple[Any, str, str, tuple[int 
     """(module, archive format, the embedded graspsim.json text, the exported input shape or ())."""
     import torch
 
-    fmt = _archive_format(path)
+    fmt = "onnx" if path.suffix.lower() == ".onnx" else _archive_format(path)
     extra: dict[str, Any] = {GRASPSIM_JSON: ""}
     try:
-        if fmt == "export":
+        if fmt == "onnx":  # its feed: the metadata_props graspsim_feed, in the place of graspsim.json
+            module, shape, extra[GRASPSIM_JSON] = read_onnx(path, spec)
+        elif fmt == "export":
             program = torch.export.load(str(path), extra_files=extra)
             module, shape = program.module(), _program_input_shape(program, spec)
         elif fmt in ("torchscript", "traced"):
@@ -419,7 +417,7 @@ def _feed_layers(path: Path, module: Any, embedded: str, kwargs: Mapping[str, An
     attributes = {k: getattr(module, f"graspsim_{k}") for k in FEED_KEYS if hasattr(module, f"graspsim_{k}")}
     return [
         ("--policy-arg", {k: v for k, v in kwargs.items() if k in FEED_KEYS}),
-        (f"{GRASPSIM_JSON} inside {path.name}", _declared_feed(embedded, f"{GRASPSIM_JSON} inside {path.name}", spec)),
+        (embedded_feed_place(path), _declared_feed(embedded, embedded_feed_place(path), spec)),
         (sidecar.name, _declared_feed(sidecar.read_text() if sidecar.is_file() else "", sidecar.name, spec)),
         ("the module's graspsim_* attributes", attributes),
     ]
@@ -455,7 +453,7 @@ def _apply_program_shape(
 
 
 def load_network_file(path_text: str, **kwargs: Any) -> Policy:
-    """A map network file (TorchScript .pt or torch.export .pt2) as a MapNetworkPolicy.
+    """A map network file (TorchScript .pt, torch.export .pt2, ONNX .onnx) as a MapNetworkPolicy.
 
     forward(x) -> (q, cos2θ, sin2θ, width), each [B, 1, S, S] (DESIGN.md section 3).  kwargs: the
     --policy-arg keys NETWORK_FILE_ARGS; how to feed the network is read as the module docstring says."""
@@ -478,6 +476,8 @@ def load_network_file(path_text: str, **kwargs: Any) -> Policy:
         for key, value in declared.items():
             if key not in values:
                 values[key], sources[key] = _checked_value(key, value, where, spec), where
+    if fmt == "onnx" and not values:  # its shape says the channels and the side, never the conventions
+        raise PolicyError(f"--policy {spec!r}: {path.name} declares no feed; {NO_FEED}")
     _apply_program_shape(values, sources, shape, spec)
     if "input" not in values and PROFILE_KEY not in values:
         traced = ", and a torch.jit.trace'd module keeps no Python attributes" if fmt == "traced" else ""

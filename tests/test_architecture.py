@@ -135,7 +135,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
         (
             "graspsim", "graspsim.registry", "graspsim.policy", "graspsim.policy_folder", "graspsim.policy_check",
             "graspsim.feed_check", "graspsim.map_adapter", "graspsim.published", "graspsim.checkpoint",
-            "graspsim.toolkit",
+            "graspsim.toolkit", "graspsim.onnx_network",
         ),
     ),
     ("report", ("graspsim.report",)),

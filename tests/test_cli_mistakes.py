@@ -143,6 +143,7 @@ COMMAND_CASES: dict[tuple[str, str], tuple[str, ...]] = {
     ("replay", "--out"): ("a_file/strip.png",),
     ("replay", "--video"): ("out.gif", "a_file/out.mp4"),
     ("replay", "--index"): ("999",),  # the gate baseline holds attempts 0-39
+    ("export", "--out"): ("model.pt2", "a_file/model.onnx"),  # model.pt2: not the --format onnx suffix
 }
 
 
@@ -220,6 +221,9 @@ MISSING = [
     Case("check", "--policy", (), "--policy"),
     Case("check", "--baseline", (), "--baseline"),
     Case("replay", "--index", (), "--index"),
+    Case("export", "--policy", (), "--policy"),
+    Case("export", "--format", (), "--format"),
+    Case("export", "--out", (), "--out"),
 ]
 # what no single flag's value says is wrong: a combination, refused before any work
 COMBINATIONS = [
@@ -271,6 +275,7 @@ BASE = {
     "power": ("--rate", "0.8", "--delta", "-0.1", "--paired"),
     "check": ("--protocol", GATE, "--policy", "oracle", "--baseline", GATE_BASELINE, "--attempts", "1", "--out", "OUT"),
     "replay": (GATE_BASELINE, "--index", "0", "--out", "OUT/strip.png"),
+    "export": ("--policy", "ggcnn", "--format", "onnx", "--out", "OUT/ggcnn.onnx"),
 }
 
 

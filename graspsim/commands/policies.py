@@ -17,7 +17,9 @@ def register(sub: Any) -> None:
     """The `policies` subcommand."""
     pol = sub.add_parser("policies", description=COMMANDS[0][1])
     pol.add_argument("--json", action="store_true", help="print the rows as JSON instead of a table")
-    pol.add_argument("--bench", action="store_true", help="also time each policy: median CPU ms per image")
+    pol.add_argument(
+        "--bench", action="store_true", help="also time each policy: median CPU ms per image, torch and ONNX Runtime"
+    )
     pol.add_argument("--repeats", type=count_arg, default=20, help="timed predictions per policy with --bench")
     pol.set_defaults(func=cmd_policies)
 
@@ -54,11 +56,12 @@ def cmd_policies(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(rows, indent=2))
         return 0
-    bench = " cpu ms (1 thread)" if args.bench else ""
+    bench = " cpu ms (1 thread)  onnx ms" if args.bench else ""
     print(f"{'name':<17}{'inputs':<14}{'parameters':>11}  {'checkpoint':<11}{bench}  paper / description")
     for r in rows:
         ckpt = "yes" if r["checkpoint"] else ("MISSING" if r["needs_checkpoint"] else "-")
-        ms = f"{r['cpu_ms']:>17.2f}" if args.bench else ""
+        onnx = "-" if r.get("onnx_ms") is None else f"{r['onnx_ms']:.2f}"
+        ms = f"{r['cpu_ms']:>17.2f}{onnx:>9}" if args.bench else ""
         about = r["paper"] or r["description"]
         print(f"{r['name']:<17}{r['inputs']:<14}{r['parameters']:>11,}  {ckpt:<11}{ms}  {about}")
     return 0
