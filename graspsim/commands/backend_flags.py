@@ -77,9 +77,10 @@ def add_backend_flags(parser: argparse.ArgumentParser, what: str = "attempts") -
 def ray_settings(args: argparse.Namespace) -> Any:
     """The RaySettings the flags ask for, or None under --backend local (where a Ray flag is refused)."""
     if getattr(args, "backend", "local") != "ray":
-        given = [flag for dest, flag in RAY_FLAGS.items() if getattr(args, dest, None) is not None]
-        if given:
-            raise SpecError("command line", given[0], getattr(args, _dest(given[0])), "needs --backend ray")
+        given = [(flag, getattr(args, dest, None)) for dest, flag in RAY_FLAGS.items()]
+        for flag, value in given:
+            if value is not None:
+                raise SpecError("command line", flag, value, "needs --backend ray")
         return None
     from graspsim.protocol.ray_cluster import RaySettings, import_ray
 
@@ -93,14 +94,9 @@ def ray_settings(args: argparse.Namespace) -> Any:
     )
 
 
-def _dest(flag: str) -> str:
-    return flag.lstrip("-").replace("-", "_")
-
-
 @contextmanager
-def chosen_backend(args: argparse.Namespace) -> Iterator[Any]:
-    """The Backend the flags choose (a RayBackend, closed after), or None for the local default."""
-    settings = ray_settings(args)
+def chosen_backend(settings: Any) -> Iterator[Any]:
+    """The Backend ray_settings' answer chooses (a RayBackend, closed after), or None for the local default."""
     if settings is None:
         yield None
         return

@@ -140,7 +140,7 @@ def _progress(args: argparse.Namespace, out: Path | None, attempts: int) -> tupl
 def cmd_check(args: argparse.Namespace) -> int:
     from graspsim.studies import check
 
-    ray_settings(args)  # a Ray flag without --backend ray, or Ray missing, refused before any folder exists
+    ray = ray_settings(args)  # a Ray flag without --backend ray, or Ray missing, refused before any folder exists
     out = writable_out(Path(args.out), "--out", folder=True) if args.out else None
     baseline = Path(args.baseline)
     writable_out(baseline, "--baseline", folder=False)
@@ -151,7 +151,7 @@ def cmd_check(args: argparse.Namespace) -> int:
         if args.update_baseline:
             check.refuse_other_protocol(baseline, dict(request.protocol), flag="--baseline")
         workers = used_workers(args.workers, request.attempts)
-        with chosen_backend(args) as backend:
+        with chosen_backend(ray) as backend:
             summary, records = check.run_candidate(request, out, workers, on_record, on_start, backend)
     finally:
         for bar in bars:

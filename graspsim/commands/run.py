@@ -152,7 +152,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     # every field, and the object set against the config, before the runner is even imported: bad input
     # fails in a second or two, and before any run directory exists
     request = run_request(args)
-    ray_settings(args)  # a Ray flag without --backend ray, or Ray missing, refused before any folder exists
+    ray = ray_settings(args)  # a Ray flag without --backend ray, or Ray missing, refused before any folder exists
 
     from graspsim.protocol.runner import run_protocol
     from graspsim.report.summary import format_table
@@ -164,7 +164,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     on_start, on_record, bars = run_progress(args, out)
     workers = used_workers(args.workers, request.attempts)
     try:
-        with chosen_backend(args) as backend:
+        with chosen_backend(ray) as backend:
             summary = run_protocol(
                 request, out, workers=workers, on_record=on_record, on_start=on_start, backend=backend
             )

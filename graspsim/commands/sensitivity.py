@@ -60,7 +60,7 @@ def cmd_sensitivity(args: argparse.Namespace) -> int:
     )
 
     config = config_from_flags(args)
-    ray_settings(args)  # a Ray flag without --backend ray, or Ray missing, refused before any folder exists
+    ray = ray_settings(args)  # a Ray flag without --backend ray, or Ray missing, refused before any folder exists
     points = parse_points(args.points)
     out = writable_out(Path(args.out), "--out", folder=True)
     request = SensitivityRequest(config, args.attempts, args.seed, points)
@@ -71,7 +71,7 @@ def cmd_sensitivity(args: argparse.Namespace) -> int:
             bar.write(f"{axis} {value_text(value)}: {summary['successes']}/{summary['attempts']}", file=sys.stderr)
 
         workers = used_workers(args.workers, args.attempts)
-        with chosen_backend(args) as backend:
+        with chosen_backend(ray) as backend:
             report = run_sensitivity(
                 request,
                 out,

@@ -310,13 +310,13 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from graspsim.studies.sweep import SWEEP_SUMMARY_FILE, format_sweep_table, run_sweep
 
     request = sweep_request(args)
-    ray_settings(args)  # a Ray flag without --backend ray, or Ray missing, refused before any folder exists
+    ray = ray_settings(args)  # a Ray flag without --backend ray, or Ray missing, refused before any folder exists
     out = writable_out(Path(args.out), "--out", folder=True)
     total = len(request.cells()) * request.attempts
     on_start, on_record, bars = _progress(args, out, total)
     try:
         workers = used_workers(args.workers, request.attempts)
-        with chosen_backend(args) as backend:
+        with chosen_backend(ray) as backend:
             summary = run_sweep(request, out, workers=workers, on_record=on_record, on_start=on_start, backend=backend)
     finally:
         for bar in bars:

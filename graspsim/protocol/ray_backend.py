@@ -146,7 +146,9 @@ class RayBackend:
         if memory_limit_mb(config) is not None:
             config = dataclasses.replace(config, execution=dataclasses.replace(config.execution, worker_memory_mb=None))
         supervisor = _Supervisor(self, self._ray, request, config)
-        yield from supervisor.run(itertools.chain((first,), queue))
+        for record in supervisor.run(itertools.chain((first,), queue)):
+            self.ran += 1  # every record, a dead actor's finished ones and a death's own included
+            yield record
 
     def new_slot(self, watched: int | None = None) -> _Slot:
         ray, options = self._ray, dict(self._options or {})
@@ -222,7 +224,7 @@ class _Supervisor:
             ready, _ = self.ray.wait(list(running), num_returns=len(running), timeout=0)
             for ref in ready:
                 slot = running[ref]
-                if slot not in backend._slots or not slot.sent or all(r is not ref for r, _ in slot.sent):
+                if slot not in backend._slots or all(r is not ref for r, _ in slot.sent):
                     continue  # its actor's death has been dealt with
                 yield from self._collect(slot, ref)
 
@@ -252,7 +254,6 @@ class _Supervisor:
         slot.sent.append((ref, index))
 
     def _collect(self, slot: _Slot, ref: Any) -> Iterator[Record]:
-        index = next(i for r, i in slot.sent if r is ref)
         try:
             record = self.ray.get(ref)
         except self.ray.exceptions.RayActorError as exc:
@@ -261,11 +262,10 @@ class _Supervisor:
         except Exception as exc:  # the task's own exception: a worker that could not set up, in its words
             raise actor_failure(exc) from None
         slot.sent = deque((r, i) for r, i in slot.sent if r is not ref)
-        if slot.watched is not None and slot.watched[0] == index:
+        if slot.watched is not None:  # a watched actor is sent its one attempt alone
             slot.watched = None  # it ended normally: this actor is one of the others now
             slot.actor.watch.remote(None)
         self.unattributed = 0
-        self.backend.ran += 1
         yield record
 
     def _died(self, slot: _Slot, error: BaseException) -> Iterator[Record]:

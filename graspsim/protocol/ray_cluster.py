@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from graspsim.errors import GraspsimError
-from graspsim.protocol.worker_pool import WorkerError
+from graspsim.protocol.worker_pool import WorkerError, failure_outside_attempts
 from graspsim.protocol.worker_process import prepare_worker_process
 
 RAY_MISSING = (
@@ -163,11 +163,7 @@ def actor_failure(error: BaseException) -> BaseException:
     """A task that failed without its actor's death: graspsim's own errors and an interrupt as they are, anything
     else as one sentence."""
     cause = getattr(error, "cause", None)  # Ray's RayTaskError wraps the task's own exception
-    if isinstance(cause, BaseException):
-        error = cause
-    if isinstance(error, (GraspsimError, KeyboardInterrupt)):
-        return error
-    return WorkerError(f"a Ray actor failed outside any attempt ({type(error).__name__}: {error})")
+    return failure_outside_attempts(cause if isinstance(cause, BaseException) else error, "a Ray actor")
 
 
 def death_detail(error: BaseException) -> str:

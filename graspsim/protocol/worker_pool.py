@@ -382,7 +382,7 @@ class _Supervisor:
                 broken = True
                 self.suspects.append(index)
             else:
-                raise _pool_failure(error)
+                raise failure_outside_attempts(error)
         if broken:
             yield from self._after_death()
 
@@ -456,12 +456,12 @@ def memory_hint(memory_mb: int | None) -> str:
     )
 
 
-def _pool_failure(error: BaseException) -> BaseException:
+def failure_outside_attempts(error: BaseException, who: str = "a worker process") -> BaseException:
     """A task that failed other than by its worker's death: graspsim's own errors (a worker that could not set
-    up) and an interrupt as they are, anything else as one sentence."""
+    up) and an interrupt as they are, anything else as one sentence naming `who` ran it."""
     if isinstance(error, (GraspsimError, KeyboardInterrupt)):
         return error
-    return WorkerError(f"a worker process failed outside any attempt ({type(error).__name__}: {error})")
+    return WorkerError(f"{who} failed outside any attempt ({type(error).__name__}: {error})")
 
 
 __all__ = [
@@ -474,6 +474,7 @@ __all__ = [
     "WorkerError",
     "WorkerPool",
     "death_cause",
+    "failure_outside_attempts",
     "memory_hint",
     "spawn_pool",
     "windowed_results",
